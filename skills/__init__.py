@@ -1,0 +1,22 @@
+"""The wiring know-how: one module per skill, each a :class:`skills.base.Skill`.
+
+Installed through the entry point ``wiring_bt.skills`` -> :func:`register`. Skills reach
+the robot only through the Backend protocol and the motion layer, never through ``sim``.
+"""
+
+from __future__ import annotations
+
+from wiring_bt.registry import Registry
+
+from .base import Skill, SkillFailure
+
+__all__ = ["SKILLS", "Skill", "SkillFailure", "register"]
+
+# Skill classes in the order `wiring-bt skills` lists them; each later issue adds its own.
+SKILLS: tuple[type[Skill], ...] = ()
+
+
+def register(registry: Registry) -> None:
+    """Register every skill of this package (called through the entry point)."""
+    for skill in SKILLS:
+        registry.register(skill.node_type(origin="skills"))

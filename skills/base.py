@@ -1,0 +1,49 @@
+"""The skill base (DESIGN §5): a py_trees Behaviour whose work is a generator.
+
+Each ``yield`` ends the tick with RUNNING; ``return`` ends it with SUCCESS; raising
+``SkillFailure("reason")`` ends it with FAILURE and records the reason (feedback message,
+event log, summary). On pre-emption py_trees calls ``terminate(INVALID)``: the generator is
+closed and :meth:`Skill.halt` brings the motion to a controlled stop.
+
+Example::
+
+    class MoveHome(Skill):
+        \"\"\"Move the arm to its home configuration.\"\"\"
+
+        NAME = "move_home"
+        PARAMS = (Param("speed", "float", 0.5, "fraction of the joint limits", minimum=0.05, maximum=1.0),)
+
+        def run(self, speed: float):
+            motion = self.motion.to_home(speed)
+            while not motion.done:
+                yield
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+from wiring_bt.backend import Backend
+from wiring_bt.errors import BackendError
+from wiring_bt.nodes import Leaf, SkillFailure
+
+__all__ = ["Skill", "SkillFailure"]
+
+
+class Skill(Leaf):
+    """A robot skill: a generator leaf with the backend and the motion layer at hand."""
+
+    NEEDS_ROBOT: ClassVar[bool] = True
+    REPORTS: ClassVar[bool] = True
+
+    @property
+    def backend(self) -> Backend:
+        backend = self.context.backend
+        if backend is None:
+            raise BackendError(f"{self.NAME}: no backend was given in setup(context=...)")
+        return backend
+
+    @property
+    def motion(self) -> Any:
+        """The motion layer (kinematics, trajectories, setpoint executor) of the run."""
+        return self.context.motion

@@ -1,0 +1,266 @@
+"""The ``wiring-bt`` command (DESIGN §4).
+
+Exit status: 0 success, 1 the tree failed (robot left safe), 2 invalid input, 130
+interrupted. A user mistake never prints a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from importlib import resources
+from pathlib import Path
+
+from . import __version__
+from .build import build_tree
+from .errors import TreeError, UserError
+from .registry import NodeType, Param, default_registry
+from .runner import EXIT_USAGE, RunOptions, run_tree
+from .schema import tree_schema
+from .spec import display_path, load_tree
+from .viz import FORMATS, dot_tree, render_graphviz, text_tree
+
+_KIND_TITLES = {"composite": "Composites", "decorator": "Decorators", "leaf": "Leaves"}
+
+
+def bundled_trees_dir() -> Path:
+    """Where the trees shipped with wiring-bt are (the repository's ``trees/`` or the wheel's copy)."""
+    checkout = Path(__file__).resolve().parents[1] / "trees"
+    if checkout.is_dir():
+        return checkout
+    return Path(str(resources.files("wiring_bt.trees")))
+
+
+def resolve_tree(arg: str) -> Path:
+    """A tree argument as a path; a bare name (``switchgear``) finds the bundled tree.
+
+    Raises:
+        UserError: neither a file nor a bundled tree.
+    """
+    path = Path(arg)
+    if path.exists():
+        return path
+    if path.parent == Path(".") and path.suffix in ("", ".yaml"):
+        bundled = bundled_trees_dir() / f"{path.stem}.yaml"
+        if bundled.exists():
+            return bundled
+    names = ", ".join(sorted(p.stem for p in bundled_trees_dir().glob("*.yaml"))) or "none"
+    raise UserError(f"{arg}: no such tree file (bundled trees: {names})")
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="wiring-bt",
+        description="Run, check and draw behaviour trees for robotic wiring.",
+        epilog="Exit status: 0 success, 1 the tree failed, 2 invalid input, 130 interrupted.",
+    )
+    parser.add_argument("--version", action="version", version=f"wiring-bt {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    run = sub.add_parser("run", help="run a tree (simulator by default)", description="Run a tree file.")
+    run.add_argument("tree", metavar="TREE", help="tree file, or the name of a bundled tree")
+    run.add_argument("--backend", help="backend name (default: the tree's backend.kind, else pybullet)")
+    run.add_argument("--scene", help="scene preset of the backend (default: the tree's)")
+    run.add_argument("--seed", type=int, help="random seed of the world (default: the tree's, else 0)")
+    run.add_argument("--gui", action="store_true", help="open the simulator's window")
+    run.add_argument("--realtime", action="store_true", help="pace robot time to the wall clock")
+    run.add_argument(
+        "--inject",
+        action="append",
+        default=[],
+        metavar="FAULT[:k=v,...]",
+        help="inject a fault (repeatable), e.g. bad_grasp:wire=W1,attempt=1",
+    )
+    run.add_argument(
+        "--max-time", type=float, metavar="SECONDS", help="fail once this much robot time has passed"
+    )
+    run.add_argument(
+        "--out", type=Path, metavar="DIR", help="run directory (default: logs/<UTC time>-<tree>-s<seed>)"
+    )
+    run.add_argument("--quiet", action="store_true", help="print only the final line")
+
+    validate = sub.add_parser("validate", help="check tree files before anything moves")
+    validate.add_argument("trees", nargs="+", metavar="TREE")
+    validate.add_argument("--backend", help="check against this backend instead of the tree's")
+
+    show = sub.add_parser("show", help="draw a tree")
+    show.add_argument("tree", metavar="TREE")
+    show.add_argument(
+        "--format", choices=FORMATS, default="unicode", help="picture format (default: unicode)"
+    )
+    show.add_argument(
+        "-o", "--output", type=Path, metavar="FILE", help="write here (svg/png default: TREE-NAME.FORMAT)"
+    )
+
+    skills = sub.add_parser("skills", help="list node types (skills included) with their params")
+    skills.add_argument("name", nargs="?", metavar="NAME")
+
+    sub.add_parser("schema", help="print the JSON Schema of tree files")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return _COMMANDS[args.command](args)
+    except TreeError as exc:
+        print(str(exc), file=sys.stderr)
+        count = len(exc.problems)
+        print(f"{count} problem{'s' if count != 1 else ''} found", file=sys.stderr)
+        return EXIT_USAGE
+    except UserError as exc:
+        print(f"wiring-bt: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("wiring-bt: interrupted", file=sys.stderr)
+        return 130
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    options = RunOptions(
+        backend=args.backend,
+        scene=args.scene,
+        seed=args.seed,
+        gui=args.gui,
+        realtime=args.realtime,
+        inject=args.inject,
+        max_time_s=args.max_time,
+        out_dir=args.out,
+        console=None if args.quiet else sys.stdout,
+    )
+    if args.seed is not None and args.seed < 0:
+        raise UserError(f"--seed must be >= 0, got {args.seed}")
+    result = run_tree(resolve_tree(args.tree), options)
+    summary = result.summary
+    line = (
+        f"{result.status}  {summary['tree']}  robot time {summary['sim_time_s']:.2f} s  "
+        f"wall {summary['wall_time_s']:.2f} s  {summary['ticks']} ticks"
+    )
+    if summary.get("reason"):
+        line += f"\n  reason: {summary['reason']}"
+    print(line)
+    print(f"  record: {display_path(result.run_dir)}")
+    if result.exit_code == EXIT_USAGE:
+        print(f"wiring-bt: error: {summary.get('reason')}", file=sys.stderr)
+    return result.exit_code
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    problems = []
+    for arg in args.trees:
+        try:
+            path = resolve_tree(arg)
+            spec = load_tree(path, backend_kind=args.backend)
+        except TreeError as exc:
+            problems.extend(exc.problems)
+            continue
+        except UserError as exc:
+            print(f"wiring-bt: error: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+        count = sum(1 for _ in spec.reachable())
+        print(f"ok  {display_path(path)}  ({count} nodes, {len(spec.subtrees)} subtrees)")
+    if problems:
+        raise TreeError(problems)
+    return 0
+
+
+def _cmd_show(args: argparse.Namespace) -> int:
+    spec = load_tree(resolve_tree(args.tree))
+    tree = build_tree(spec)
+    fmt = args.format
+    if fmt in ("unicode", "ascii", "dot"):
+        text = dot_tree(tree) if fmt == "dot" else text_tree(tree, fmt)
+        if args.output:
+            args.output.write_text(text, encoding="utf-8")
+            print(f"wrote {display_path(args.output)}")
+        else:
+            sys.stdout.write(text)
+        return 0
+    target = args.output or Path(f"{spec.name}.{fmt}")
+    render_graphviz(dot_tree(tree), fmt, target)
+    print(f"wrote {display_path(target)}")
+    return 0
+
+
+def _describe_param(param: Param) -> str:
+    bits = [param.type]
+    if param.writes:
+        bits.append("writes key")
+    if param.reads:
+        bits.append("reads key")
+    if param.required:
+        bits.append("required")
+    elif param.default is not None and repr(param.default) != "UNSET":
+        bits.append(f"default {json.dumps(param.default)}")
+    if param.choices:
+        bits.append("one of " + "|".join(map(str, param.choices)))
+    if param.minimum is not None:
+        bits.append(f">= {param.minimum:g}")
+    if param.maximum is not None:
+        bits.append(f"<= {param.maximum:g}")
+    return ", ".join(bits)
+
+
+def _print_node_type(node_type: NodeType, aliases: list[str]) -> None:
+    title = node_type.name + (f" (alias {', '.join(aliases)})" if aliases else "")
+    print(f"{title}  [{node_type.kind}{', needs a robot' if node_type.needs_robot else ''}]")
+    print(f"  {node_type.doc}")
+    if node_type.kind == "composite":
+        print("  children: a list of nodes")
+    if node_type.kind == "decorator":
+        print("  child: one node")
+    if node_type.params:
+        print("  params:")
+        width = max(len(p.name) for p in node_type.params)
+        for param in node_type.params:
+            print(f"    {param.name:<{width}}  {_describe_param(param)}")
+            if param.doc:
+                print(f"    {'':<{width}}  {param.doc}")
+    print(f"  from: {node_type.origin}")
+
+
+def _cmd_skills(args: argparse.Namespace) -> int:
+    registry = default_registry()
+    if args.name:
+        if args.name not in registry:
+            from .errors import did_you_mean
+
+            raise UserError(f"unknown node type '{args.name}'{did_you_mean(args.name, registry.names())}")
+        node_type = registry.get(args.name)
+        _print_node_type(node_type, registry.aliases_of(node_type.name))
+        return 0
+    groups: dict[str, list[NodeType]] = {"Skills": []}
+    for node_type in registry.node_types():
+        title = "Skills" if node_type.origin != "wiring_bt" else _KIND_TITLES[node_type.kind]
+        groups.setdefault(title, []).append(node_type)
+    for title in ("Skills", "Composites", "Decorators", "Leaves"):
+        print(f"{title}:")
+        members = groups.get(title, [])
+        if not members:
+            print("  (none installed)")
+        for node_type in members:
+            aliases = registry.aliases_of(node_type.name)
+            name = node_type.name + (f" ({', '.join(aliases)})" if aliases else "")
+            print(f"  {name:<22} {node_type.doc}")
+    print("\n`wiring-bt skills NAME` shows a node type's params.")
+    return 0
+
+
+def _cmd_schema(args: argparse.Namespace) -> int:
+    print(json.dumps(tree_schema(), indent=2))
+    return 0
+
+
+_COMMANDS = {
+    "run": _cmd_run,
+    "validate": _cmd_validate,
+    "show": _cmd_show,
+    "skills": _cmd_skills,
+    "schema": _cmd_schema,
+}
+
+
+if __name__ == "__main__":
+    sys.exit(main())

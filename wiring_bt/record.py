@@ -1,0 +1,182 @@
+"""The run directory (DESIGN §9): events, snapshots, pictures and the summary.
+
+Every event is a structlog JSON line written and flushed at once, so the directory is
+complete whenever the run ends (success, failure, exception or Ctrl-C). The console gets
+one readable line for each event that matters.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import os
+import time
+from collections.abc import Mapping
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+import structlog
+
+from .context import Clock
+
+# Events worth a console line; everything goes to events.jsonl.
+CONSOLE_EVENTS = frozenset(
+    {
+        "run.start",
+        "run.end",
+        "run.halt",
+        "run.error",
+        "fault.injected",
+        "node.failure",
+        "retry.attempt_failed",
+        "for_each.item",
+        "log.message",
+        "skill.start",
+    }
+)
+
+
+def jsonable(value: Any) -> Any:
+    """Plain JSON data for numpy arrays, dataclasses, paths and mappings."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, Mapping):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple | set | frozenset):
+        return [jsonable(v) for v in value]
+    if isinstance(value, Path):
+        return str(value)
+    if value is None or isinstance(value, str | int | float | bool):
+        return value
+    return repr(value)
+
+
+def _dumps(event: Mapping[str, Any], **kwargs: Any) -> str:
+    return json.dumps(jsonable(event), **kwargs)
+
+
+def default_run_dir(tree_name: str, seed: int, base: Path = Path("logs")) -> Path:
+    """``logs/<UTC time>-<tree>-s<seed>/``, made unique with a suffix if it exists."""
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    candidate = base / f"{stamp}-{tree_name}-s{seed}"
+    suffix = 1
+    while candidate.exists():
+        suffix += 1
+        candidate = base / f"{stamp}-{tree_name}-s{seed}-{suffix}"
+    return candidate
+
+
+class EventLog:
+    """Structured events of one run: JSON lines to a file, readable lines to a console.
+
+    Also keeps the ``node.failure`` events as the summary's ``failures``.
+    """
+
+    def __init__(self, path: Path, clock: Clock, console: TextIO | None = None):
+        self.clock = clock
+        self.console = console
+        self.failures: list[dict[str, Any]] = []
+        self._wall0 = time.perf_counter()
+        self._file = path.open("a", encoding="utf-8", buffering=1)
+        self._log = structlog.wrap_logger(
+            structlog.WriteLogger(self._file),
+            processors=[
+                self._add_times,
+                structlog.processors.add_log_level,
+                self._to_console,
+                structlog.processors.JSONRenderer(serializer=_dumps),
+            ],
+            wrapper_class=structlog.make_filtering_bound_logger(logging.DEBUG),
+        )
+
+    def _add_times(self, logger: Any, method: str, event: dict[str, Any]) -> dict[str, Any]:
+        event["sim_time_s"] = round(self.clock.now_s, 6)
+        event["wall_time_s"] = round(time.perf_counter() - self._wall0, 4)
+        return event
+
+    def _to_console(self, logger: Any, method: str, event: dict[str, Any]) -> dict[str, Any]:
+        if self.console is not None and (event["event"] in CONSOLE_EVENTS or method in ("warning", "error")):
+            self.console.write(console_line(event) + "\n")
+            self.console.flush()
+        return event
+
+    def emit(self, event: str, **fields: Any) -> None:
+        level = fields.pop("level", "info") if event != "log.message" else fields.get("level", "info")
+        if event == "node.failure":
+            self.failures.append(
+                {
+                    "node": fields.get("node_path"),
+                    "reason": fields.get("reason"),
+                    "sim_time_s": round(self.clock.now_s, 6),
+                }
+            )
+        getattr(self._log, level if level in ("debug", "info", "warning", "error") else "info")(
+            event, **fields
+        )
+
+    def close(self) -> None:
+        self._file.close()
+
+
+_SKIP = {"event", "sim_time_s", "wall_time_s", "level", "node_path", "message", "reason"}
+
+
+def console_line(event: Mapping[str, Any]) -> str:
+    """One readable line for an event: robot time, name, node, the rest as k=v."""
+    name = event["event"]
+    text = f"{event.get('sim_time_s', 0.0):8.2f}s  {name:<22}"
+    if event.get("node_path"):
+        text += f" {event['node_path']}"
+    if event.get("message"):
+        text += f"  {event['message']}"
+    if event.get("reason"):
+        text += f"  -- {event['reason']}"
+    extras = [f"{k}={_short(v)}" for k, v in event.items() if k not in _SKIP and v is not None]
+    if extras:
+        text += "  " + " ".join(extras)
+    return text.rstrip()
+
+
+def _short(value: Any) -> str:
+    text = value if isinstance(value, str) else json.dumps(jsonable(value))
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+class RunRecord:
+    """One run directory: ``events.jsonl``, ``snapshots.txt``, ``tree.dot`` (+ ``tree.svg``),
+    ``summary.json``."""
+
+    def __init__(self, run_dir: Path, clock: Clock, console: TextIO | None = None):
+        self.run_dir = run_dir
+        run_dir.mkdir(parents=True, exist_ok=True)
+        self.clock = clock
+        self.events = EventLog(run_dir / "events.jsonl", clock, console)
+        self._snapshots = (run_dir / "snapshots.txt").open("w", encoding="utf-8", buffering=1)
+
+    def snapshot(self, text: str) -> None:
+        """Append the tree with its statuses, headed by robot time and tick."""
+        self._snapshots.write(f"--- t={self.clock.now_s:.3f} s  tick {self.clock.ticks} ---\n{text}\n")
+
+    def write_text(self, name: str, text: str) -> Path:
+        path = self.run_dir / name
+        path.write_text(text, encoding="utf-8")
+        return path
+
+    def write_summary(self, summary: Mapping[str, Any]) -> Path:
+        """Write ``summary.json`` atomically (a reader never sees half a file)."""
+        path = self.run_dir / "summary.json"
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(jsonable(summary), indent=2) + "\n", encoding="utf-8")
+        os.replace(tmp, path)
+        return path
+
+    def close(self) -> None:
+        self._snapshots.close()
+        self.events.close()

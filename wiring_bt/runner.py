@@ -1,0 +1,307 @@
+"""The tick loop (DESIGN §6): robot-time clock, backend stepping, halting, safe stop and
+the run record.
+
+Each tick: tick the tree once, then ``backend.step(period)``. Robot time is ticks × period,
+so a run is exact and independent of the wall clock (``--realtime`` only paces it). On
+Ctrl-C (or SIGTERM) the loop finishes the current tick, halts every RUNNING node, stops the
+robot safely and writes the complete record; exit status 130.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import sys
+import threading
+import time
+import traceback
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, TextIO
+
+from py_trees.common import Status
+
+from . import __version__
+from .backend import Backend, BackendConfig
+from .blackboard import Blackboard
+from .build import WiringTree, build_tree
+from .context import TIME_EPS_S, Clock, RunContext
+from .errors import NodeError, UserError
+from .faults import FaultPlan, parse_plan
+from .nodes import failure_reason_of
+from .record import RunRecord, default_run_dir
+from .registry import Registry, default_registry
+from .spec import TreeSpec, display_path, load_tree
+from .viz import dot_tree, have_graphviz, render_graphviz, text_tree
+
+DEFAULT_BACKEND = "pybullet"
+DEFAULT_PERIOD_S = 0.01  # DESIGN §6: 10 ms of robot time, the control period of thesis ch. 4
+
+EXIT_SUCCESS, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+_EXIT = {
+    "SUCCESS": EXIT_SUCCESS,
+    "FAILURE": EXIT_FAILURE,
+    "ERROR": EXIT_FAILURE,
+    "INTERRUPTED": EXIT_INTERRUPTED,
+}
+
+
+@dataclass
+class RunOptions:
+    """What ``wiring-bt run`` was asked; ``None`` means the tree file's value (or the default)."""
+
+    backend: str | None = None
+    scene: str | None = None
+    seed: int | None = None
+    gui: bool = False
+    realtime: bool = False
+    inject: Sequence[str] = ()
+    max_time_s: float | None = None
+    out_dir: Path | None = None
+    console: TextIO | None = field(default_factory=lambda: sys.stdout)
+
+
+@dataclass
+class RunResult:
+    status: str
+    exit_code: int
+    run_dir: Path
+    summary: dict[str, Any]
+
+
+@dataclass
+class Prepared:
+    """Everything checked before anything moves."""
+
+    spec: TreeSpec
+    tree: WiringTree
+    config: BackendConfig
+    plan: FaultPlan
+    period_s: float
+    registry: Registry
+
+
+def prepare(tree_path: str | Path, options: RunOptions, registry: Registry | None = None) -> Prepared:
+    """Validate the tree, the flags and the fault plan against the chosen backend.
+
+    Raises:
+        UserError: anything wrong with the input (TreeError for the tree file).
+    """
+    registry = registry or default_registry()
+    if options.max_time_s is not None and options.max_time_s <= 0:
+        raise UserError(f"--max-time must be positive, got {options.max_time_s:g}")
+    spec = load_tree(tree_path, registry, backend_kind=options.backend)
+    kind = spec.backend.get("kind", DEFAULT_BACKEND)
+    factory = registry.backend(kind)
+    plan = parse_plan(options.inject)
+    supported = getattr(factory, "supported_faults", frozenset())
+    for fault in plan.faults:
+        if fault.name not in supported:
+            can = ", ".join(sorted(supported)) or "none"
+            raise UserError(
+                f"--inject {fault}: backend '{kind}' cannot apply fault '{fault.name}' (it applies: {can})"
+            )
+    config = BackendConfig(
+        kind=kind,
+        scene=options.scene if options.scene is not None else spec.backend.get("scene"),
+        seed=options.seed if options.seed is not None else spec.backend.get("seed", 0),
+        gui=options.gui,
+        realtime=options.realtime,
+    )
+    period_s = float(spec.backend.get("period_s", DEFAULT_PERIOD_S))
+    return Prepared(spec, build_tree(spec, registry), config, plan, period_s, registry)
+
+
+@contextlib.contextmanager
+def _interrupt_flag() -> Iterator[threading.Event]:
+    """An event set by the first Ctrl-C / SIGTERM; a second Ctrl-C raises at once."""
+    flag = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        if flag.is_set() and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        flag.set()
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield flag
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+class Runner:
+    """Ticks one prepared tree on one backend and records the run."""
+
+    def __init__(self, prepared: Prepared, options: RunOptions):
+        self.prepared = prepared
+        self.options = options
+        self.tree = prepared.tree
+        self.clock = Clock(prepared.period_s)
+        self._nodes = list(self.tree.nodes())
+        self._last: dict[Any, Status] = {}
+
+    def run(self, backend_factory: Any = None) -> RunResult:
+        prepared, options = self.prepared, self.options
+        factory = backend_factory or prepared.registry.backend(prepared.config.kind)
+        backend: Backend = factory(prepared.config)  # may raise UserError (bad scene, ...)
+        run_dir = options.out_dir or default_run_dir(prepared.spec.name, prepared.config.seed)
+        record = RunRecord(run_dir, self.clock, options.console)
+        self.record = record
+        events = record.events
+        self._write_pictures()
+        context = RunContext(
+            clock=self.clock,
+            blackboard=Blackboard(prepared.spec.blackboard),
+            events=events,
+            backend=backend,
+            faults=prepared.plan,
+        )
+        started_utc = datetime.now(timezone.utc).isoformat(timespec="seconds")
+        wall0 = time.perf_counter()
+        status, reason, failed_node, error = "ERROR", None, None, None
+        events.emit(
+            "run.start",
+            tree=prepared.spec.name,
+            file=display_path(prepared.spec.path),
+            backend=prepared.config.kind,
+            seed=prepared.config.seed,
+            run_dir=str(run_dir),
+        )
+        try:
+            with _interrupt_flag() as interrupted:
+                backend.start(prepared.plan)
+                for fault in prepared.plan.faults:
+                    events.emit("fault.injected", fault=str(fault), **fault.params)
+                self.tree.setup(context)
+                status, reason = self._loop(backend, interrupted, wall0)
+        except KeyboardInterrupt:
+            status, reason = "INTERRUPTED", "interrupted (Ctrl-C)"
+        except UserError as exc:  # bad input found only at run time (e.g. by the backend)
+            status, reason, error = "ERROR", str(exc), exc
+        except Exception as exc:
+            status = "ERROR"
+            reason = str(exc) if isinstance(exc, NodeError) else f"{type(exc).__name__}: {exc}"
+            error = exc
+            events.emit("run.error", reason=reason, traceback=traceback.format_exc(), level="error")
+        finally:
+            self._shut_down(backend, status)
+        if status == "FAILURE" and reason is None:
+            found = failure_reason_of(self.tree.root)
+            if found:
+                failed_node, reason = self.tree.path(found[0]), found[1]
+            else:
+                reason = f"{self.tree.root.name} failed"
+        if status == "ERROR" and isinstance(error, NodeError):
+            failed_node = error.node_path
+        summary = {
+            "status": status,
+            "reason": reason,
+            "failed_node": failed_node,
+            "tree": prepared.spec.name,
+            "tree_file": display_path(prepared.spec.path),
+            "seed": prepared.config.seed,
+            "backend": prepared.config.kind,
+            "scene": prepared.config.scene,
+            "period_s": self.clock.period_s,
+            "sim_time_s": round(self.clock.now_s, 6),
+            "wall_time_s": round(time.perf_counter() - wall0, 4),
+            "ticks": self.clock.ticks + 1,
+            "faults": prepared.plan.as_list(),
+            "failures": events.failures,
+            "started_utc": started_utc,
+            "wiring_bt_version": __version__,
+        }
+        summary.update(context.resources.get("summary", {}))
+        exit_code = EXIT_USAGE if isinstance(error, UserError) else _EXIT[status]
+        events.emit("run.end", status=status, reason=reason, exit_code=exit_code)
+        record.write_summary(summary)
+        record.close()
+        return RunResult(status, exit_code, run_dir, summary)
+
+    def _loop(self, backend: Backend, interrupted: threading.Event, wall0: float) -> tuple[str, str | None]:
+        period, max_time = self.clock.period_s, self.options.max_time_s
+        while True:
+            root_status = self.tree.tick()
+            self._observe()
+            if root_status == Status.SUCCESS:
+                return "SUCCESS", None
+            if root_status == Status.FAILURE:
+                return "FAILURE", None
+            if interrupted.is_set():
+                return "INTERRUPTED", "interrupted (Ctrl-C)"
+            if max_time is not None and self.clock.now_s + TIME_EPS_S >= max_time:
+                return "FAILURE", f"--max-time {max_time:g} s of robot time reached"
+            backend.step(period)
+            self.clock.advance()
+            if self.options.realtime:
+                lag = self.clock.now_s - (time.perf_counter() - wall0)
+                if lag > 0:
+                    time.sleep(lag)
+
+    def _observe(self) -> None:
+        """Log each status change and snapshot the tree when anything changed."""
+        changed = False
+        info, events = self.tree.info, self.record.events
+        for node in self._nodes:
+            status = node.status
+            previous = self._last.get(node.id, Status.INVALID)
+            if status is not previous:
+                changed = True
+                self._last[node.id] = status
+                meta = info[node.id]
+                events.emit(
+                    "node.status",
+                    node_path=meta.path,
+                    node_type=meta.type,
+                    status=status.value,
+                    previous=previous.value,
+                    level="debug",
+                )
+        if changed:
+            self.record.snapshot(text_tree(self.tree, "unicode", statuses=True))
+
+    def _shut_down(self, backend: Backend, status: str) -> None:
+        """Halt running nodes, stop the robot safely, close the backend; never raises."""
+        events = self.record.events
+        running = self.tree.root.status == Status.RUNNING
+        for step, action in (
+            ("halt", self.tree.halt),
+            ("safe_stop", backend.safe_stop),
+            ("close", backend.close),
+        ):
+            try:
+                if step == "halt":
+                    if not running:
+                        continue
+                    events.emit("run.halt", reason=status.lower())
+                action()
+                if step == "halt":
+                    self._observe()
+            except Exception as exc:
+                events.emit(f"run.{step}_error", reason=f"{type(exc).__name__}: {exc}", level="error")
+
+    def _write_pictures(self) -> None:
+        dot = dot_tree(self.tree)
+        self.record.write_text("tree.dot", dot)
+        if have_graphviz():
+            try:
+                render_graphviz(dot, "svg", self.record.run_dir / "tree.svg")
+            except UserError as exc:
+                self.record.events.emit("record.svg_failed", reason=str(exc), level="warning")
+
+
+def run_tree(tree_path: str | Path, options: RunOptions | None = None) -> RunResult:
+    """Validate, then run a tree file; see :class:`RunOptions`.
+
+    Raises:
+        UserError: invalid input, before anything moved (exit status 2).
+    """
+    options = options or RunOptions()
+    prepared = prepare(tree_path, options)
+    return Runner(prepared, options).run()
