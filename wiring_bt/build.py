@@ -110,7 +110,7 @@ def _build(
             parent_path,
             used_names,
             subtree=target,
-            name_override=node.name or body.name or target,
+            name_override=name_override or node.name or body.name or target,
         )
     node_type = registry.get(node.type)
     base = name_override or node.name or node.type

@@ -109,11 +109,11 @@ class _Parser:
         self.problems.append(Problem(loc, message))
 
     # files -------------------------------------------------------------------------------
-    def parse_file(self, path: Path, loc_of_include: Location | None = None) -> _FileSpec | None:
+    def parse_file(self, path: Path, include: tuple[str, Location] | None = None) -> _FileSpec | None:
         name = display_path(path)
         doc, problems = load_yaml(path, name)
-        if loc_of_include is not None and problems and problems[0].message == "file not found":
-            self.problem(loc_of_include, f"included file '{name}' not found")
+        if include is not None and problems and problems[0].message == "file not found":
+            self.problem(include[1], f"included file '{include[0]}' not found (looked for {name})")
             return None
         self.problems.extend(problems)
         if doc is None:
@@ -210,6 +210,7 @@ class _Parser:
 
     def _parse_body(self, node: NodeSpec, node_type: NodeType, written: str, body: LocDict) -> None:
         allowed = [p.name for p in node_type.params] + list(STRUCTURAL_KEYS[node_type.kind])
+        misspelt: set[str] = set()  # params whose misspelling was reported: not also "missing"
         for key, value in body.items():
             key_loc, value_loc = body.key_locs[key], body.value_locs[key]
             if key == "name":
@@ -238,17 +239,20 @@ class _Parser:
                 node.param_locs[key] = value_loc
             else:
                 hint = did_you_mean(str(key), allowed)
+                if hint:
+                    misspelt.add(hint.split("'")[1])
                 shown = ", ".join(allowed)
                 self.problem(key_loc, f"{written}: unknown param '{key}'{hint} (accepted: {shown})")
-        if node_type.kind == "composite" and "children" not in body:
+        if node_type.kind == "composite" and "children" not in body and "children" not in misspelt:
             self.problem(node.loc, f"{written}: missing 'children' (a list of nodes)")
-        if node_type.kind == "decorator" and "child" not in body:
+        if node_type.kind == "decorator" and "child" not in body and "child" not in misspelt:
             self.problem(node.loc, f"{written}: missing 'child' (a decorator wraps one node)")
         for param in node_type.params:
             if param.name in node.params:
                 continue
             if param.required:
-                self.problem(node.loc, f"{written}: missing required param '{param.name}'")
+                if param.name not in misspelt:
+                    self.problem(node.loc, f"{written}: missing required param '{param.name}'")
             elif param.default is not UNSET:
                 node.params[param.name] = param.default
         if node_type.check is not None:
@@ -356,7 +360,7 @@ def _load_includes(
             cycle = " -> ".join(display_path(p) for p in [*stack[stack.index(target) :], target])
             parser.problem(loc, f"include cycle: {cycle}")
             continue
-        included = parser.parse_file(file.path.parent / value, loc_of_include=loc)
+        included = parser.parse_file(file.path.parent / value, include=(value, loc))
         if included is None:
             continue
         for name, node in included.subtrees.items():

@@ -1,0 +1,5 @@
+version: 1
+root:
+  sequence:
+    children:
+      - retry: {attempts: 2}

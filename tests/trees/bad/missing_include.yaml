@@ -1,0 +1,4 @@
+version: 1
+include: common/grasping.yaml
+root:
+  subtree: grasp

@@ -1,0 +1,5 @@
+version: 1
+root:
+  retry:
+    attempts: 0
+    child: {succeed: {}}

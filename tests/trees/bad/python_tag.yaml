@@ -1,0 +1,5 @@
+version: 1
+root:
+  sequence:
+    children:
+      - !!python/object/apply:os.system ["echo owned"]

@@ -1,0 +1,3 @@
+version: 1
+root:
+  wait: {seconds: soon}
