@@ -10,7 +10,6 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
-from importlib import resources
 from pathlib import Path
 
 from . import __version__
@@ -26,11 +25,11 @@ _KIND_TITLES = {"composite": "Composites", "decorator": "Decorators", "leaf": "L
 
 
 def bundled_trees_dir() -> Path:
-    """Where the trees shipped with wiring-bt are (the repository's ``trees/`` or the wheel's copy)."""
-    checkout = Path(__file__).resolve().parents[1] / "trees"
-    if checkout.is_dir():
-        return checkout
-    return Path(str(resources.files("wiring_bt.trees")))
+    """Where the trees shipped with wiring-bt are: the checkout's ``trees/``, or the copy an
+    installed wheel keeps as the data package ``wiring_bt.trees``."""
+    here = Path(__file__).resolve().parent
+    checkout = here.parent / "trees"
+    return checkout if checkout.is_dir() else here / "trees"
 
 
 def resolve_tree(arg: str) -> Path:
