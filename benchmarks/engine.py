@@ -120,7 +120,7 @@ def main() -> None:
     print(f"{'ratio YAML / py_trees':<28}{ratio:>10.3f}   (target <= 1.3)")
     print(
         f"{'full runner, per tick':<28}{runner_us:>10.1f}"
-        f"   ({result.summary['ticks']} ticks, status {result.status})"
+        f"   ({result.summary['ticks']} ticks; each records the 7 failing leaves in events.jsonl)"
     )
     print(
         json.dumps(

@@ -39,6 +39,11 @@ CONSOLE_EVENTS = frozenset(
 )
 
 
+# summary.json keeps the most recent failures (events.jsonl keeps every one): a tree that
+# polls a condition every tick must not grow its summary without bound.
+MAX_SUMMARY_FAILURES = 500
+
+
 def jsonable(value: Any) -> Any:
     """Plain JSON data for numpy arrays, dataclasses, paths and mappings."""
     if isinstance(value, np.ndarray):
@@ -83,6 +88,7 @@ class EventLog:
         self.clock = clock
         self.console = console
         self.failures: list[dict[str, Any]] = []
+        self.failures_total = 0
         self._wall0 = time.perf_counter()
         self._file = path.open("a", encoding="utf-8", buffering=1)
         self._log = structlog.wrap_logger(
@@ -110,6 +116,9 @@ class EventLog:
     def emit(self, event: str, **fields: Any) -> None:
         level = fields.pop("level", "info") if event != "log.message" else fields.get("level", "info")
         if event == "node.failure":
+            self.failures_total += 1
+            if len(self.failures) >= MAX_SUMMARY_FAILURES:
+                del self.failures[0]
             self.failures.append(
                 {
                     "node": fields.get("node_path"),

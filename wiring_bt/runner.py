@@ -214,6 +214,7 @@ class Runner:
             "ticks": self.clock.ticks + 1,
             "faults": prepared.plan.as_list(),
             "failures": events.failures,
+            "failures_total": events.failures_total,
             "started_utc": started_utc,
             "wiring_bt_version": __version__,
         }
