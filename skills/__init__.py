@@ -9,11 +9,12 @@ from __future__ import annotations
 from wiring_bt.registry import Registry
 
 from .base import Skill, SkillFailure
+from .motion import MOTION_SKILLS
 
 __all__ = ["SKILLS", "Skill", "SkillFailure", "register"]
 
-# Skill classes in the order `wiring-bt skills` lists them; each later issue adds its own.
-SKILLS: tuple[type[Skill], ...] = ()
+# Skill classes in the order `wiring-bt skills` lists them.
+SKILLS: tuple[type[Skill], ...] = MOTION_SKILLS
 
 
 def register(registry: Registry) -> None:

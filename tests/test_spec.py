@@ -165,7 +165,7 @@ def test_unknown_backend_in_file_has_did_you_mean(tree_file, registry) -> None:
     with pytest.raises(TreeError) as info:
         load_tree(path, registry)
     assert _messages(info.value) == [
-        "backend.kind: unknown backend 'scriptd' (did you mean 'scripted'?) (known: none, scripted)"
+        "backend.kind: unknown backend 'scriptd' (did you mean 'scripted'?) (known: none, pybullet, scripted)"
     ]
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
@@ -118,7 +119,8 @@ class TactileFrame:
 
 @dataclass(frozen=True)
 class Wrench:
-    """Wrist force (N) and torque (N·m), (3,) each, in the flange frame, gravity compensated."""
+    """Wrist force (N) and torque (N·m), (3,) each: what the environment exerts on the tool,
+    in the sensor frame (the hand frame for the Panda), with the tool's weight compensated."""
 
     force_n: np.ndarray
     torque_nm: np.ndarray
@@ -173,6 +175,25 @@ class Backend(Protocol):
         """Bring the robot to rest and hold (after a failure, an exception or Ctrl-C)."""
 
     def close(self) -> None: ...
+
+
+@runtime_checkable
+class RobotBackend(Backend, Protocol):
+    """A backend with an arm: what the motion layer and the skills need beyond the protocol."""
+
+    @property
+    def robot_urdf(self) -> Path:
+        """The URDF the robot is built from (the motion layer loads the same file)."""
+
+    @property
+    def home_rad(self) -> np.ndarray:
+        """The arm's home configuration, (7,) rad."""
+
+    def named_poses(self) -> dict[str, Pose]:
+        """Nominal TCP targets a tree may name (what a tree knows, never the truth)."""
+
+    def reset_tactile_offsets(self) -> None:
+        """Tare the tactile pad on its current load."""
 
 
 BackendFactory = Callable[[BackendConfig], Backend]

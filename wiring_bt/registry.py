@@ -180,6 +180,7 @@ class Registry:
         self._nodes: dict[str, NodeType] = {}
         self._aliases: dict[str, str] = {}
         self._backends: dict[str, BackendFactory] = {}
+        self._backend_plugins: dict[str, metadata.EntryPoint] = {}
 
     # node types -------------------------------------------------------------------------
     def register(self, node_type: NodeType, aliases: Iterable[str] = ()) -> None:
@@ -225,22 +226,37 @@ class Registry:
             raise PluginError(f"backend '{name}' registered twice")
         self._backends[name] = factory
 
+    def register_backend_plugin(self, entry_point: metadata.EntryPoint) -> None:
+        """Know a backend by name now, import it only when it is used (simulators are heavy)."""
+        if entry_point.name in self._backends or entry_point.name in self._backend_plugins:
+            raise PluginError(f"backend '{entry_point.name}' registered twice")
+        self._backend_plugins[entry_point.name] = entry_point
+
     def backend(self, name: str) -> BackendFactory:
         """The factory of backend ``name``.
 
         Raises:
             UserError: unknown name (the message lists the known ones).
+            PluginError: its plugin failed to load.
         """
+        if name not in self._backends and name in self._backend_plugins:
+            ep = self._backend_plugins[name]
+            try:
+                self._backends[name] = ep.load()
+            except Exception as exc:
+                raise PluginError(
+                    f"backend plugin '{ep.name}' ({ep.value}) failed to load: {type(exc).__name__}: {exc}"
+                ) from exc
         try:
             return self._backends[name]
         except KeyError:
-            known = ", ".join(sorted(self._backends)) or "none registered"
+            known = ", ".join(self.backend_names()) or "none registered"
             raise UserError(
-                f"unknown backend '{name}'{did_you_mean(name, self._backends)} (known: {known})"
+                f"unknown backend '{name}'{did_you_mean(name, self.backend_names())} (known: {known})"
             ) from None
 
     def backend_names(self) -> list[str]:
-        return sorted(self._backends)
+        return sorted({*self._backends, *self._backend_plugins})
 
 
 def _entry_points(group: str) -> list[metadata.EntryPoint]:
@@ -250,8 +266,10 @@ def _entry_points(group: str) -> list[metadata.EntryPoint]:
 def load_plugins(registry: Registry) -> None:
     """Register every installed skill and backend plugin.
 
+    Backends are imported when first used (:meth:`Registry.backend`).
+
     Raises:
-        PluginError: a plugin could not be imported or failed while registering.
+        PluginError: a skill plugin could not be imported or failed while registering.
     """
     for ep in _entry_points("wiring_bt.skills"):
         try:
@@ -264,15 +282,8 @@ def load_plugins(registry: Registry) -> None:
                 f"skill plugin '{ep.name}' ({ep.value}) failed to load: {type(exc).__name__}: {exc}"
             ) from exc
     for ep in _entry_points("wiring_bt.backends"):
-        if ep.name in registry.backend_names():
-            continue
-        try:
-            factory = ep.load()
-        except Exception as exc:
-            raise PluginError(
-                f"backend plugin '{ep.name}' ({ep.value}) failed to load: {type(exc).__name__}: {exc}"
-            ) from exc
-        registry.register_backend(ep.name, factory)
+        if ep.name not in registry.backend_names():
+            registry.register_backend_plugin(ep)
 
 
 _default: Registry | None = None

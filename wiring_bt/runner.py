@@ -10,6 +10,7 @@ robot safely and writes the complete record; exit status 130.
 from __future__ import annotations
 
 import contextlib
+import functools
 import signal
 import sys
 import threading
@@ -38,6 +39,7 @@ from .viz import dot_tree, have_graphviz, render_graphviz, text_tree
 
 DEFAULT_BACKEND = "pybullet"
 DEFAULT_PERIOD_S = 0.01  # DESIGN §6: 10 ms of robot time, the control period of thesis ch. 4
+BRAKE_LIMIT_S = 2.0  # the longest controlled stop waited for before the safe stop
 
 EXIT_SUCCESS, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 _EXIT = {
@@ -145,6 +147,7 @@ class Runner:
         self.clock = Clock(prepared.period_s)
         self._nodes = list(self.tree.nodes())
         self._last: dict[Any, Status] = {}
+        self.motion: Any = None
 
     def run(self, backend_factory: Any = None) -> RunResult:
         prepared, options = self.prepared, self.options
@@ -178,6 +181,7 @@ class Runner:
                 backend.start(prepared.plan)
                 for fault in prepared.plan.faults:
                     events.emit("fault.injected", fault=str(fault), **fault.params)
+                context.motion = self.motion = make_motion(backend, self.clock.period_s)
                 self.tree.setup(context)
                 status, reason = self._loop(backend, interrupted, wall0)
         except KeyboardInterrupt:
@@ -230,6 +234,8 @@ class Runner:
         while True:
             root_status = self.tree.tick()
             self._observe()
+            if self.motion is not None:
+                self.motion.update(self.clock.now_s)
             if root_status == Status.SUCCESS:
                 return "SUCCESS", None
             if root_status == Status.FAILURE:
@@ -267,15 +273,30 @@ class Runner:
         if changed:
             self.record.snapshot(text_tree(self.tree, "unicode", statuses=True))
 
+    def _brake(self, backend: Backend) -> None:
+        """Let the arm come to a controlled, jerk-limited stop before the safe stop."""
+        motion = self.motion
+        if motion is None or not motion.busy:
+            return
+        motion.stop()
+        limit = self.clock.ticks + int(BRAKE_LIMIT_S / self.clock.period_s)
+        while motion.busy and self.clock.ticks < limit:
+            motion.update(self.clock.now_s)
+            backend.step(self.clock.period_s)
+            self.clock.advance()
+        self.record.events.emit("run.braked", stopped=not motion.busy)
+
     def _shut_down(self, backend: Backend, status: str) -> None:
-        """Halt running nodes, stop the robot safely, close the backend; never raises."""
+        """Halt running nodes, brake, stop the robot safely, close the backend; never raises."""
         events = self.record.events
         running = self.tree.root.status == Status.RUNNING
-        for step, action in (
+        steps = (
             ("halt", self.tree.halt),
+            ("brake", lambda: self._brake(backend)),
             ("safe_stop", backend.safe_stop),
             ("close", backend.close),
-        ):
+        )
+        for step, action in steps:
             try:
                 if step == "halt":
                     if not running:
@@ -295,6 +316,22 @@ class Runner:
                 render_graphviz(dot, "svg", self.record.run_dir / "tree.svg")
             except UserError as exc:
                 self.record.events.emit("record.svg_failed", reason=str(exc), level="warning")
+
+
+@functools.lru_cache(maxsize=4)
+def _kinematics(urdf: str) -> Any:
+    from .motion.kinematics import Kinematics
+
+    return Kinematics(Path(urdf))
+
+
+def make_motion(backend: Backend, period_s: float) -> Any:
+    """The motion executor for a backend with an arm (``None`` for one without)."""
+    if not getattr(backend, "provides_robot", False) or not hasattr(backend, "robot_urdf"):
+        return None
+    from .motion.executor import MotionExecutor
+
+    return MotionExecutor(backend, _kinematics(str(backend.robot_urdf)), period_s)
 
 
 def run_tree(tree_path: str | Path, options: RunOptions | None = None) -> RunResult:

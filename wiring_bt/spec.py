@@ -489,9 +489,9 @@ def _check_robot(parser: _Parser, spec: TreeSpec, registry: Registry) -> None:
     kind = spec.backend.get("kind")
     if kind not in registry.backend_names():
         return
-    if getattr(registry.backend(kind), "provides_robot", True):
-        return
     needing = [n for n in spec.reachable() if registry.get(n.type).needs_robot]
+    if not needing or getattr(registry.backend(kind), "provides_robot", True):
+        return
     for node in needing:
         parser.problem(node.loc, f"skill '{node.type}' needs a robot; backend '{kind}' has none")
 

@@ -339,7 +339,7 @@
     <child link="tcp"/>
     <origin rpy="0 0 0" xyz="0 0 0.1034"/>
   </joint>
-  <!-- Tactile pad: 16 x 16 mm, 1 mm thick, on the left finger's inner face (finger y = 0,
+  <!-- Tactile pad: 16 x 16 mm, 2.5 mm thick (it must stand clear of the finger mesh's ~1 mm contact margin), on the left finger's inner face (finger y = 0,
        facing -y). Its frame is the taxel grid's: origin at the centre of the contact face,
        x along the finger width, z towards the fingertip; the wire lies on the -y side.
        Taxel (row r, col c), r, c in 0..3, centres at x = (c - 1.5) * 4 mm, z = (1.5 - r) * 4 mm. -->
@@ -350,24 +350,24 @@
       <rolling_friction value="0.0001"/>
     </contact>
     <inertial>
-      <origin rpy="0 0 0" xyz="0 0.0005 0"/>
+      <origin rpy="0 0 0" xyz="0 0.00125 0"/>
       <mass value="0.002"/>
       <inertia ixx="1e-7" ixy="0" ixz="0" iyy="1e-7" iyz="0" izz="1e-7"/>
     </inertial>
     <visual>
-      <origin rpy="0 0 0" xyz="0 0.0005 0"/>
-      <geometry><box size="0.016 0.001 0.016"/></geometry>
+      <origin rpy="0 0 0" xyz="0 0.00125 0"/>
+      <geometry><box size="0.016 0.0025 0.016"/></geometry>
       <material name="tactile_black"><color rgba="0.1 0.1 0.1 1"/></material>
     </visual>
     <collision>
-      <origin rpy="0 0 0" xyz="0 0.0005 0"/>
-      <geometry><box size="0.016 0.001 0.016"/></geometry>
+      <origin rpy="0 0 0" xyz="0 0.00125 0"/>
+      <geometry><box size="0.016 0.0025 0.016"/></geometry>
     </collision>
   </link>
   <joint name="tactile_pad_joint" type="fixed">
     <parent link="panda_leftfinger"/>
     <child link="tactile_pad"/>
-    <origin rpy="0 0 0" xyz="0 -0.001 0.045"/>
+    <origin rpy="0 0 0" xyz="0 -0.0025 0.045"/>
   </joint>
   <!-- The right finger's flat pad (passive), the same box facing +y, so the wire is held
        between two flat faces. -->
@@ -378,24 +378,24 @@
       <rolling_friction value="0.0001"/>
     </contact>
     <inertial>
-      <origin rpy="0 0 0" xyz="0 -0.0005 0"/>
+      <origin rpy="0 0 0" xyz="0 -0.00125 0"/>
       <mass value="0.002"/>
       <inertia ixx="1e-7" ixy="0" ixz="0" iyy="1e-7" iyz="0" izz="1e-7"/>
     </inertial>
     <visual>
-      <origin rpy="0 0 0" xyz="0 -0.0005 0"/>
-      <geometry><box size="0.016 0.001 0.016"/></geometry>
+      <origin rpy="0 0 0" xyz="0 -0.00125 0"/>
+      <geometry><box size="0.016 0.0025 0.016"/></geometry>
       <material name="pad_grey"><color rgba="0.3 0.3 0.3 1"/></material>
     </visual>
     <collision>
-      <origin rpy="0 0 0" xyz="0 -0.0005 0"/>
-      <geometry><box size="0.016 0.001 0.016"/></geometry>
+      <origin rpy="0 0 0" xyz="0 -0.00125 0"/>
+      <geometry><box size="0.016 0.0025 0.016"/></geometry>
     </collision>
   </link>
   <joint name="right_pad_joint" type="fixed">
     <parent link="panda_rightfinger"/>
     <child link="right_pad"/>
-    <origin rpy="0 0 0" xyz="0 0.001 0.045"/>
+    <origin rpy="0 0 0" xyz="0 0.0025 0.045"/>
   </joint>
   <!-- Hand camera (top view): looks along the hand's z (down the fingers when the gripper
        points down), 7 cm off the fingers' plane so they stay out of the picture.

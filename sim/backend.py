@@ -1,0 +1,518 @@
+"""The ``pybullet`` backend (DESIGN §6–8): the switchgear and reshape worlds behind the
+Backend protocol.
+
+Physics runs at a fixed step (2.5 ms by default, 4 sub-steps per 10 ms tick). Only the wire
+being handled is simulated fully: the others sleep (Bullet skips them) until the gripper
+comes near. A grasp is held by friction between the pads, plus, once both pads touch the
+wire and the fingers have stopped, a grasp aid: one fixed constraint from the tactile pad
+to the wire link it holds, at the relative pose where the fingers really closed (so an
+off-centre or tilted grasp stays so) and no stronger than friction could hold (so a hard
+pull slips). Every PyBullet call names its client.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import pybullet as p
+
+from wiring_bt.backend import (
+    BackendConfig,
+    CameraFrame,
+    GripperState,
+    JointState,
+    Pose,
+    TactileFrame,
+    Wrench,
+)
+from wiring_bt.errors import BackendError, UserError
+from wiring_bt.faults import FaultPlan
+from wiring_bt.robot import panda_urdf
+
+from .camera import CameraSpec, MountedCamera, black_frame, look_at
+from .scene import Scene, build_scene, load_scene_file, rot_x, rot_z, transform
+from .tactile import PadContact, TactileSensor, TactileSpec
+from .wire import Wire
+
+PAD_THICKNESS_M = 0.0025  # robot_models/panda: each pad stands this far off its finger face
+FINGER_MAX_M = 0.04  # panda_finger_joint limit
+ARM_EFFORT_NM = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)  # URDF effort limits
+GRASP_FRICTION = 1.0  # pad × wire friction coefficient (URDF pads and WireSpec: 1.0 × 0.8 ≈ 0.8-1)
+WAKE_DISTANCE_M = 0.08  # a sleeping wire wakes when the TCP comes this close
+ACTIVE_WIRE_CHECK_S = 0.05
+
+
+@dataclass
+class _GraspAid:
+    wire: str
+    link: int
+    constraint: int
+    pivot_child: np.ndarray  # (3,) in the wire link's frame
+    orientation_child: tuple[float, float, float, float]
+    slip_left_m: float = 0.0
+    slip_axis: np.ndarray | None = None
+
+
+def _pq(position: Any, quaternion: Any) -> np.ndarray:
+    pose = np.eye(4)
+    pose[:3, :3] = np.array(p.getMatrixFromQuaternion(quaternion)).reshape(3, 3)
+    pose[:3, 3] = position
+    return pose
+
+
+class PyBulletBackend:
+    """The simulated wiring cell (``--backend pybullet``, the default)."""
+
+    name: ClassVar[str] = "pybullet"
+    provides_robot: ClassVar[bool] = True
+    supported_faults: ClassVar[frozenset[str]] = frozenset(
+        {
+            "terminal_displaced",
+            "hole_misaligned",
+            "wire_bent",
+            "tactile_dropout",
+            "camera_blackout",
+            "unreachable_target",
+            "grasp_slip",
+            "rope_tangle",
+        }
+    )
+    default_scene: ClassVar[str] = "switchgear"
+
+    def __init__(self, config: BackendConfig):
+        self.config = config
+        self.scene_name = config.scene or self.default_scene
+        self.scene_config = load_scene_file(self.scene_name)  # UserError for an unknown scene
+        physics = self.scene_config.get("physics", {})
+        self.time_step_s = float(physics.get("time_step", 0.0025))
+        self.solver_iterations = int(physics.get("solver_iterations", 50))
+        self.client = p.connect(p.GUI if config.gui else p.DIRECT)
+        if self.client < 0:
+            raise UserError("could not open a PyBullet window (--gui needs a display)")
+        self.rng = np.random.default_rng(config.seed)
+        self._time_s = 0.0
+        self._started = False
+        self.faults = FaultPlan()
+        self.scene: Scene | None = None
+
+    # life cycle ---------------------------------------------------------------------------
+    def start(self, faults: FaultPlan) -> None:
+        if self.scene_name == "reshape" and faults.names() - {"rope_tangle", "camera_blackout"}:
+            bad = ", ".join(sorted(faults.names() - {"rope_tangle", "camera_blackout"}))
+            raise UserError(f"scene 'reshape' has no wires or terminals: cannot apply {bad}")
+        if self.scene_name != "reshape" and "rope_tangle" in faults.names():
+            raise UserError(f"scene '{self.scene_name}' has no rope: rope_tangle needs --scene reshape")
+        self.faults = faults
+        c = self.client
+        p.resetSimulation(physicsClientId=c)
+        p.setGravity(0, 0, -9.81, physicsClientId=c)
+        p.setTimeStep(self.time_step_s, physicsClientId=c)
+        p.setPhysicsEngineParameter(numSolverIterations=self.solver_iterations, physicsClientId=c)
+        if self.config.gui:
+            p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=c)
+        self.scene = scene = build_scene(c, self.scene_name, self.config.seed, faults)
+        robot = scene.robot
+        self.robot = robot
+        p.changeDynamics(
+            robot.body, -1, activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=c
+        )
+        self._arm_target = robot.home_rad.copy()
+        self._arm_velocity = np.zeros(7)
+        self._finger_target = FINGER_MAX_M
+        self._finger_force = 20.0
+        self._drive_arm()
+        self._drive_fingers()
+        self.wrist_joint = robot.links["panda_hand"]
+        p.enableJointForceTorqueSensor(robot.body, self.wrist_joint, True, physicsClientId=c)
+        self._hand_links = [
+            robot.links[n]
+            for n in ("panda_hand", "panda_leftfinger", "panda_rightfinger", "tactile_pad", "right_pad")
+        ]
+        self.pad_link, self.right_pad_link = robot.links["tactile_pad"], robot.links["right_pad"]
+        self.tactile_sensor = TactileSensor(TactileSpec(), self.rng)
+        self._grasp: _GraspAid | None = None
+        self._stopped_since: float | None = None
+        self._awake: set[str] = set()
+        self._next_wake_check = 0.0
+        self._cameras = self._make_cameras()
+        # Let the world settle (wires onto the rack), then put every wire to sleep.
+        for _ in range(int(0.3 / self.time_step_s)):
+            p.stepSimulation(physicsClientId=c)
+        for name in scene.wires:
+            self._set_asleep(name, True)
+        self._started = True
+
+    def _make_cameras(self) -> dict[str, MountedCamera]:
+        cameras: dict[str, MountedCamera] = {}
+        for name, cam in self.scene_config.get("cameras", {}).items():
+            spec = CameraSpec(
+                name=name, width_px=cam["width"], height_px=cam["height"], fov_y_deg=cam["fov_y"]
+            )
+            if name == "hand":
+                link = self.robot.links["hand_camera"]
+                cameras[name] = MountedCamera.on_link(spec, self.robot.body, link, np.eye(4))
+            else:
+                up = np.array(cam.get("up", [0.0, 0.0, 1.0]))  # image-up direction in the world
+                pose = look_at(np.array(cam["eye"]), np.array(cam["target"]), up)
+                cameras[name] = MountedCamera.fixed(spec, pose)
+        return cameras
+
+    def step(self, period_s: float) -> None:
+        if not self._started:
+            raise BackendError("pybullet backend: step() before start()")
+        c = self.client
+        substeps = max(1, round(period_s / self.time_step_s))
+        for _ in range(substeps):
+            self._apply_slip()
+            p.stepSimulation(physicsClientId=c)
+            self._time_s += self.time_step_s
+        self._update_grasp_aid()
+        for name in self._awake:
+            self._wire(name).update_plasticity()
+        if self.scene is not None and self.scene.rope is not None:
+            self.scene.rope.update_plasticity()
+        if self._time_s >= self._next_wake_check:
+            self._manage_sleep()
+            self._next_wake_check = self._time_s + ACTIVE_WIRE_CHECK_S
+
+    def time_s(self) -> float:
+        return self._time_s
+
+    def safe_stop(self) -> None:
+        """Hold the arm where it is (zero velocity) and keep the gripper as it is."""
+        if not self._started:
+            return
+        states = p.getJointStates(self.robot.body, self.robot.arm_joints, physicsClientId=self.client)
+        self._arm_target = np.array([s[0] for s in states])
+        self._arm_velocity = np.zeros(7)
+        self._drive_arm()
+
+    def close(self) -> None:
+        if self.client >= 0 and p.isConnected(self.client):
+            p.disconnect(self.client)
+        self.client = -1
+
+    # arm and gripper ----------------------------------------------------------------------
+    def _drive_arm(self) -> None:
+        p.setJointMotorControlArray(
+            self.robot.body,
+            self.robot.arm_joints,
+            p.POSITION_CONTROL,
+            targetPositions=self._arm_target.tolist(),
+            targetVelocities=self._arm_velocity.tolist(),
+            forces=list(ARM_EFFORT_NM),
+            positionGains=[0.3] * 7,
+            velocityGains=[1.0] * 7,
+            physicsClientId=self.client,
+        )
+
+    def _drive_fingers(self) -> None:
+        for joint in self.robot.finger_joints:
+            p.setJointMotorControl2(
+                self.robot.body,
+                joint,
+                p.POSITION_CONTROL,
+                targetPosition=self._finger_target,
+                force=self._finger_force,
+                maxVelocity=0.05,
+                physicsClientId=self.client,
+            )
+
+    def joint_state(self) -> JointState:
+        states = p.getJointStates(self.robot.body, self.robot.arm_joints, physicsClientId=self.client)
+        return JointState(np.array([s[0] for s in states]), np.array([s[1] for s in states]), self._time_s)
+
+    def command_joints(self, positions_rad: np.ndarray) -> None:
+        target = np.asarray(positions_rad, dtype=float)
+        if target.shape != (7,) or not np.all(np.isfinite(target)):
+            raise BackendError(f"command_joints: expected 7 finite joint angles, got {target!r}")
+        self._arm_velocity = (target - self._arm_target) / 0.01
+        self._arm_target = target
+        self._drive_arm()
+
+    def command_gripper(self, width_m: float, force_n: float) -> None:
+        """Open or close to ``width_m`` between the pad faces, pushing with at most ``force_n``."""
+        finger = min(max((width_m + 2 * PAD_THICKNESS_M) / 2, 0.0), FINGER_MAX_M)
+        closing = finger < self._finger_target - 1e-4
+        opening = finger > self._finger_target + 1e-4
+        self._finger_target, self._finger_force = finger, float(force_n)
+        if closing:
+            self.tactile_sensor.new_grasp()
+        if opening and self._grasp is not None:
+            self._release()
+        self._drive_fingers()
+
+    def gripper_state(self) -> GripperState:
+        q = [
+            p.getJointState(self.robot.body, j, physicsClientId=self.client)[0]
+            for j in self.robot.finger_joints
+        ]
+        width = sum(q) - 2 * PAD_THICKNESS_M
+        force = sum(c[9] for c in self._pad_contacts(self.pad_link))
+        return GripperState(width, force, self._time_s)
+
+    # the grasp aid -------------------------------------------------------------------------
+    def _pad_contacts(self, link: int) -> list[tuple]:
+        return [
+            contact
+            for contact in p.getContactPoints(
+                bodyA=self.robot.body, linkIndexA=link, physicsClientId=self.client
+            )
+            if contact[2] != self.robot.body
+        ]
+
+    def _wire_by_body(self, body: int) -> str | None:
+        if self.scene is None:
+            return None
+        for name, slot in self.scene.wires.items():
+            if slot.wire.body == body:
+                return name
+        if self.scene.rope is not None and self.scene.rope.body == body:
+            return "rope"
+        return None
+
+    def _wire(self, name: str) -> Wire:
+        assert self.scene is not None
+        return self.scene.rope if name == "rope" else self.scene.wires[name].wire
+
+    def _update_grasp_aid(self) -> None:
+        if self._grasp is not None or self._finger_force <= 0:
+            return
+        closing = self._finger_target < FINGER_MAX_M - 1e-4
+        if not closing:
+            return
+        left, right = self._pad_contacts(self.pad_link), self._pad_contacts(self.right_pad_link)
+        if not left or not right:
+            self._stopped_since = None
+            return
+        held = {self._wire_by_body(c[2]) for c in left} & {self._wire_by_body(c[2]) for c in right}
+        held.discard(None)
+        speeds = [
+            abs(p.getJointState(self.robot.body, j, physicsClientId=self.client)[1])
+            for j in self.robot.finger_joints
+        ]
+        if not held or max(speeds) > 0.001:
+            self._stopped_since = None
+            return
+        if self._stopped_since is None:
+            self._stopped_since = self._time_s
+            return
+        if self._time_s - self._stopped_since < 0.02:  # fingers at rest for 20 ms
+            return
+        name = sorted(held)[0]
+        wire = self._wire(name)
+        # The wire link carrying most of the pad's load is the one the aid holds.
+        loads: dict[int, float] = {}
+        for contact in left:
+            if contact[2] == wire.body:
+                loads[contact[4]] = loads.get(contact[4], 0.0) + contact[9]
+        link = max(loads, key=loads.get)
+        pad_state = p.getLinkState(
+            self.robot.body, self.pad_link, computeForwardKinematics=True, physicsClientId=self.client
+        )
+        if link >= 0:
+            link_state = p.getLinkState(
+                wire.body, link, computeForwardKinematics=True, physicsClientId=self.client
+            )
+            link_pos, link_orn = link_state[4], link_state[5]
+        else:
+            link_pos, link_orn = p.getBasePositionAndOrientation(wire.body, physicsClientId=self.client)
+        inverse = p.invertTransform(link_pos, link_orn)
+        pad_in_link = p.multiplyTransforms(inverse[0], inverse[1], pad_state[4], pad_state[5])
+        constraint = p.createConstraint(
+            self.robot.body,
+            self.pad_link,
+            wire.body,
+            link,
+            p.JOINT_FIXED,
+            [0, 0, 0],
+            parentFramePosition=[0, 0, 0],
+            childFramePosition=pad_in_link[0],
+            childFrameOrientation=pad_in_link[1],
+            physicsClientId=self.client,
+        )
+        # No stronger than the friction of both pads could hold.
+        p.changeConstraint(
+            constraint, maxForce=2 * GRASP_FRICTION * self._finger_force, physicsClientId=self.client
+        )
+        self._grasp = _GraspAid(name, link, constraint, np.array(pad_in_link[0]), pad_in_link[1])
+        attempt_slip = self.faults.active("grasp_slip", wire=name)
+        if attempt_slip:
+            self._grasp.slip_left_m = attempt_slip[0].get("mm", 8.0) / 1000
+        self._set_asleep(name, False)
+
+    def _apply_slip(self) -> None:
+        """grasp_slip: once the grasped wire is carried, it slides in the fingers."""
+        aid = self._grasp
+        if aid is None or aid.slip_left_m <= 0:
+            return
+        speed = np.linalg.norm(
+            p.getLinkState(
+                self.robot.body, self.pad_link, computeLinkVelocity=True, physicsClientId=self.client
+            )[6]
+        )
+        if speed < 0.01:
+            return  # it slides while the arm carries it
+        step = min(aid.slip_left_m, 0.01 * self.time_step_s)  # 10 mm/s along the wire
+        aid.slip_left_m -= step
+        # Sliding towards the wire's root: the grasp point moves to the ferrule side.
+        aid.pivot_child = aid.pivot_child + np.array([step, 0.0, 0.0])
+        p.changeConstraint(
+            aid.constraint,
+            jointChildPivot=aid.pivot_child.tolist(),
+            jointChildFrameOrientation=aid.orientation_child,
+            maxForce=2 * GRASP_FRICTION * self._finger_force,
+            physicsClientId=self.client,
+        )
+
+    def _release(self) -> None:
+        if self._grasp is not None:
+            p.removeConstraint(self._grasp.constraint, physicsClientId=self.client)
+            self._grasp = None
+        self._stopped_since = None
+
+    @property
+    def grasped_wire(self) -> str | None:
+        return self._grasp.wire if self._grasp else None
+
+    # sleeping wires -----------------------------------------------------------------------
+    def _set_asleep(self, name: str, asleep: bool) -> None:
+        wire = self._wire(name)
+        state = p.ACTIVATION_STATE_ENABLE_SLEEPING if asleep else p.ACTIVATION_STATE_DISABLE_SLEEPING
+        for link in wire.link_ids():
+            p.changeDynamics(wire.body, link, activationState=state, physicsClientId=self.client)
+        p.changeDynamics(
+            wire.body,
+            -1,
+            activationState=p.ACTIVATION_STATE_SLEEP if asleep else p.ACTIVATION_STATE_WAKE_UP,
+            physicsClientId=self.client,
+        )
+        if asleep:
+            self._awake.discard(name)
+        else:
+            self._awake.add(name)
+
+    def _manage_sleep(self) -> None:
+        if self.scene is None:
+            return
+        tcp = self.tcp_pose()[:3, 3]
+        for name, slot in self.scene.wires.items():
+            near = np.min(np.linalg.norm(slot.wire.centreline() - tcp, axis=1)) < WAKE_DISTANCE_M
+            held = self.grasped_wire == name
+            if (near or held) and name not in self._awake:
+                self._set_asleep(name, False)
+            elif not near and not held and name in self._awake and slot.wire.max_speed_m_s() < 1e-3:
+                self._set_asleep(name, True)
+
+    # sensors -------------------------------------------------------------------------------
+    def tcp_pose(self) -> np.ndarray:
+        state = p.getLinkState(
+            self.robot.body,
+            self.robot.links["tcp"],
+            computeForwardKinematics=True,
+            physicsClientId=self.client,
+        )
+        return _pq(state[4], state[5])
+
+    def link_pose(self, link_name: str) -> np.ndarray:
+        state = p.getLinkState(
+            self.robot.body,
+            self.robot.links[link_name],
+            computeForwardKinematics=True,
+            physicsClientId=self.client,
+        )
+        return _pq(state[4], state[5])
+
+    def pad_contacts(self) -> list[PadContact]:
+        """Contacts on the tactile pad, in the pad frame (the sensor model's input)."""
+        pad = self.link_pose("tactile_pad")
+        rotation, origin = pad[:3, :3], pad[:3, 3]
+        contacts = []
+        for c in self._pad_contacts(self.pad_link):
+            position = rotation.T @ (np.array(c[5]) - origin)
+            # Normal c[7] points from B (the object) to A (the pad): the force on the pad
+            # is along +normal; friction acts on the pad along -direction × force.
+            tangential = -(np.array(c[11]) * c[10] + np.array(c[13]) * c[12])
+            shear = rotation.T @ tangential
+            contacts.append(
+                PadContact(np.array([position[0], position[2]]), float(c[9]), np.array([shear[0], shear[2]]))
+            )
+        return contacts
+
+    def tactile(self) -> TactileFrame:
+        for fault in self.faults.active("tactile_dropout", wire=self.grasped_wire):
+            if self._time_s >= fault.get("after_s", 0.0):
+                if fault.get("mode", "silent") == "nan":
+                    return TactileFrame(np.full(16, np.nan), self._time_s, valid=False)
+                return self.tactile_sensor.latest  # no new samples: a stale frame
+        return self.tactile_sensor.sample(self.pad_contacts(), self._time_s)
+
+    def reset_tactile_offsets(self) -> None:
+        """Tare the pad on its current load (thesis §4.3)."""
+        self.tactile_sensor.tare(self.pad_contacts())
+
+    def wrist_wrench(self) -> Wrench:
+        """The wrist F/T sensor in the flange frame, with the hand's weight compensated."""
+        c = self.client
+        reaction = np.array(p.getJointState(self.robot.body, self.wrist_joint, physicsClientId=c)[2])
+        flange = self.link_pose("panda_hand")
+        # The joint sensor reports what the hand subtree exerts on its parent, in the
+        # hand's frame; the weight of the hand, fingers and pads is removed (tool
+        # compensation, as the thesis' F/T was "cleared out by the biases").
+        weight_force = np.zeros(3)
+        weight_torque = np.zeros(3)
+        origin = flange[:3, 3]
+        for link in self._hand_links:
+            mass = p.getDynamicsInfo(self.robot.body, link, physicsClientId=c)[0]
+            com = np.array(p.getLinkState(self.robot.body, link, physicsClientId=c)[0])
+            gravity = np.array([0.0, 0.0, -9.81 * mass])
+            weight_force += gravity
+            weight_torque += np.cross(com - origin, gravity)
+        rotation = flange[:3, :3]
+        force = reaction[:3] - rotation.T @ (-weight_force)
+        torque = reaction[3:] - rotation.T @ (-weight_torque)
+        return Wrench(-force, -torque, self._time_s)
+
+    def capture(self, camera: str) -> CameraFrame:
+        if camera not in self._cameras:
+            known = ", ".join(sorted(self._cameras)) or "none"
+            raise BackendError(f"scene '{self.scene_name}' has no camera '{camera}' (cameras: {known})")
+        frame = self._cameras[camera].capture(self.client, self._time_s)
+        for fault in self.faults.active("camera_blackout"):
+            if fault.get("camera", "hand") == camera:
+                return black_frame(frame)
+        return frame
+
+    # what a tree may know ------------------------------------------------------------------
+    def named_poses(self) -> dict[str, Pose]:
+        """Nominal TCP targets a tree can name: ``W1`` (grasp the wire, 2.5 cm behind the
+        ferrule, fingers across it, TCP x towards the wire's root), ``X1.1`` (the hole's
+        mouth, x along the hole axis)."""
+        assert self.scene is not None
+        poses: dict[str, Pose] = {}
+        rack = self.scene_config.get("rack", {})
+        for name, slot in self.scene.wires.items():
+            root = slot.nominal_root
+            axis = root[:3, 0]
+            ferrule_root = root[:3, 3] + axis * slot.spec.segments * slot.spec.segment_length_m
+            grasp = ferrule_root - axis * rack.get("grasp_back", 0.025)
+            # TCP z down, x along the wire towards its root: the fingers close across the
+            # wire, and the wrist stays near its home turn (the wires point at the robot).
+            poses[name] = Pose.from_matrix(transform(root[:3, :3] @ rot_z(math.pi) @ rot_x(math.pi), grasp))
+        for name, terminal in self.scene.terminals.items():
+            poses[name] = Pose.from_matrix(terminal.nominal)
+        return poses
+
+    @property
+    def robot_urdf(self) -> Path:
+        return panda_urdf()
+
+    @property
+    def home_rad(self) -> np.ndarray:
+        return (
+            self.robot.home_rad.copy() if self._started else np.array(self.scene_config["robot"]["home_rad"])
+        )

@@ -1,0 +1,39 @@
+# The switchgear wiring cell (DESIGN §7). Lengths in metres, angles in degrees.
+# World: origin at the robot base, z up, the table top at z = 0.
+name: switchgear
+description: Panda with a tactile fingertip; wires on a docking rack; a DIN rail of terminal blocks.
+robot:
+  home_rad: [0.0, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785398]
+table: {size: [1.2, 1.2, 0.05]}
+rack:
+  # The docking rack: a ledge the wires lie on, their ferrule ends over its front edge.
+  center: [0.60, 0.0, 0.04]
+  size: [0.20, 0.34, 0.08]
+  overhang: 0.06          # free length past the front edge, ferrule included
+  pitch: 0.06             # between wires (fingers open to ~2 cm, so neighbours stay clear)
+  grasp_back: 0.025       # nominal grasp point behind the ferrule's root end
+wires:
+  - {name: W1, diameter: 0.002, colour: [0.80, 0.10, 0.10]}
+  - {name: W2, diameter: 0.0035, colour: [0.10, 0.25, 0.80]}
+  - {name: W3, diameter: 0.002, colour: [0.95, 0.75, 0.10]}
+  - {name: W4, diameter: 0.0035, colour: [0.10, 0.60, 0.20]}
+din_rail:
+  name: X1
+  # Terminal blocks in a row along x, their 5 mm square holes facing -y (towards the rack).
+  first_hole: [0.36, 0.32, 0.12]
+  pitch: 0.03
+  blocks: 4
+  hole_size: 0.005
+  hole_depth: 0.012
+  uncertainty: {mm: 1.0, deg: 1.0}   # true poses lie within this of the nominal ones
+cameras:
+  hand: {width: 320, height: 240, fov_y: 58.0}
+  side:
+    width: 320
+    height: 240
+    fov_y: 40.0
+    eye: [0.45, -0.30, 0.30]
+    target: [0.45, 0.0, 0.30]
+physics:
+  time_step: 0.0025       # 4 sub-steps per 10 ms tick; the wire's stiffness is tuned for it
+  solver_iterations: 50

@@ -1,0 +1,133 @@
+"""The 4×4 tactile pad (thesis §2.4): contacts on the pad -> 16 taxel values.
+
+The real sensor is a silicone layer over 16 photo-reflectors; a load deforms the layer
+under and around it. PyBullet returns only a few contact points per rigid contact (bullet3
+#1434), so each contact's normal force is spread over the taxels with a Gaussian kernel
+whose width stands for the layer's spread, normalised so the pad reads the whole load.
+A tangential (shear) force drags the layer: it adds load on the side the force points to
+and removes it on the other, so a normal press gives a symmetric pattern and shear an
+asymmetric one (the distinction thesis §2.5.5 and ch. 4 rely on). Then the sensor's own
+imperfections: per-taxel offsets (removed by a tare, as the thesis resets the sensor per
+grasp), noise, a sensitivity floor and saturation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from wiring_bt.backend import TactileFrame
+
+
+@dataclass(frozen=True)
+class TactileSpec:
+    """Sensor constants.
+
+    Attributes:
+        pitch_m: taxel spacing (a 16 mm pad with 4 × 4 taxels).
+        spread_m: standard deviation of the layer's load spread (about half a taxel).
+        shear_gain: asymmetric load per unit shear force, at one spread from the contact.
+        noise_n: per-taxel Gaussian noise.
+        sensitivity_n: the smallest load the sensor detects (thesis §2.4: about 0.3 N); a
+            pad load below it reads zero. Per taxel, a quarter of it (a load shared by the
+            four taxels around it is just detected).
+        saturation_n: the largest load (thesis §2.4: up to 30 N); per taxel, a quarter.
+        offset_n: scale of the per-taxel offsets a grasp leaves (removed by a tare).
+        period_s: sampling period (thesis §4.3: 25 ms, 40 Hz).
+    """
+
+    rows: int = 4
+    cols: int = 4
+    pitch_m: float = 0.004
+    spread_m: float = 0.0025
+    shear_gain: float = 0.6
+    noise_n: float = 0.02
+    sensitivity_n: float = 0.3
+    saturation_n: float = 30.0
+    offset_n: float = 0.05
+    period_s: float = 0.025
+
+    def taxel_centres(self) -> np.ndarray:
+        """(16, 2) taxel centres in the pad frame's (x, z), row-major, row 0 at the fingertip."""
+        cols = (np.arange(self.cols) - (self.cols - 1) / 2) * self.pitch_m
+        rows = ((self.rows - 1) / 2 - np.arange(self.rows)) * self.pitch_m
+        return np.array([(x, z) for z in rows for x in cols])
+
+
+@dataclass(frozen=True)
+class PadContact:
+    """One contact point on the pad, in the pad frame.
+
+    Attributes:
+        position_m: (2,) where on the pad (x, z).
+        normal_n: compressive force on the pad.
+        shear_n: (2,) tangential force the object exerts on the pad, along (x, z).
+    """
+
+    position_m: np.ndarray
+    normal_n: float
+    shear_n: np.ndarray
+
+
+def taxel_pattern(spec: TactileSpec, contacts: list[PadContact]) -> np.ndarray:
+    """The ideal (noise-free, offset-free) 16 taxel loads, N, for the given contacts."""
+    centres = spec.taxel_centres()
+    loads = np.zeros(len(centres))
+    for contact in contacts:
+        if contact.normal_n <= 0.0:
+            continue
+        delta = centres - contact.position_m  # (16, 2)
+        weights = np.exp(-np.sum(delta**2, axis=1) / (2 * spec.spread_m**2))
+        total = weights.sum()
+        if total < 1e-12:
+            continue  # the contact is far outside the pad
+        weights /= total
+        loads += contact.normal_n * weights
+        # Shear drags the layer: more load ahead (delta · shear > 0), less behind.
+        drag = (delta @ contact.shear_n) / spec.spread_m
+        loads += spec.shear_gain * drag * weights
+    return loads
+
+
+class TactileSensor:
+    """The simulated pad: sampled at 40 Hz, with offsets, noise, floor and saturation.
+
+    Args:
+        spec: sensor constants.
+        rng: the world's random generator (runs are deterministic for a seed).
+    """
+
+    def __init__(self, spec: TactileSpec, rng: np.random.Generator):
+        self.spec = spec
+        self.rng = rng
+        self.offsets = np.zeros(spec.rows * spec.cols)
+        self.tare_values = np.zeros(spec.rows * spec.cols)
+        self.latest = TactileFrame(np.zeros(spec.rows * spec.cols), 0.0)
+        self.next_sample_s = 0.0
+
+    def new_grasp(self) -> None:
+        """A grasp leaves its own offsets in the silicone (a tare removes them)."""
+        self.offsets = np.abs(self.rng.normal(0.0, self.spec.offset_n, self.offsets.shape))
+
+    def measure(self, contacts: list[PadContact]) -> np.ndarray:
+        """One reading with the sensor's imperfections, before tare."""
+        spec = self.spec
+        loads = taxel_pattern(spec, contacts) + self.offsets
+        loads = loads + self.rng.normal(0.0, spec.noise_n, loads.shape)
+        loads[loads < spec.sensitivity_n / 4] = 0.0
+        return np.minimum(loads, spec.saturation_n / 4)
+
+    def tare(self, contacts: list[PadContact]) -> None:
+        """Zero the sensor on the current load (thesis §4.3: reset per grasp)."""
+        self.tare_values = taxel_pattern(self.spec, contacts) + self.offsets
+
+    def sample(self, contacts: list[PadContact], time_s: float) -> TactileFrame:
+        """A new frame if a sampling instant has come, else the latest one."""
+        if time_s + 1e-9 >= self.next_sample_s:
+            values = np.maximum(self.measure(contacts) - self.tare_values, 0.0)
+            self.latest = TactileFrame(values, time_s)
+            # Keep the 25 ms schedule (not 25 ms after this tick): 40 frames per second.
+            while self.next_sample_s <= time_s + 1e-9:
+                self.next_sample_s += self.spec.period_s
+        return self.latest

@@ -1,0 +1,362 @@
+"""An elasto-plastic electrical wire with a rigid ferrule, as one PyBullet multibody.
+
+The model that matched beam theory on a 2 mm cantilever (``shared/notes``): per node a
+small knuckle link on a revolute joint about the wire's z, then a capsule link on a revolute
+joint about its y; every link's rotational inertia inflated (mass kept) so that the stiff
+joint springs stay stable at the physics step; every joint on POSITION_CONTROL towards its
+rest angle with a force cap equal to the yield moment. Elastic below the cap; beyond an
+elastic angle the rest angle follows the joint (plastic set), so a bent wire stays bent,
+and still pushes back when its tip meets an edge, because the motors keep resisting.
+
+Wire frame: the root at the origin, the wire along +x, the ferrule at the far end. The
+ferrule frame has its x along the ferrule axis pointing out of the tip.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+# Rotates a shape's z axis (PyBullet capsules and cylinders) onto the link's x axis.
+_Z_TO_X = p.getQuaternionFromEuler([0.0, math.pi / 2, 0.0])
+
+
+@dataclass(frozen=True)
+class WireSpec:
+    """What a wire is made of.
+
+    Attributes:
+        name: W1, W2, ...
+        diameter_m: conductor + insulation (DESIGN §7: 2.0 or 3.5 mm).
+        segments: capsule segments of the flexible part.
+        segment_length_m: length of each.
+        ferrule_length_m, ferrule_diameter_m: the rigid crimped tip.
+        rgba: insulation colour.
+        mass_per_m_kg: 0.0157 kg/m for 2 mm (0.157 g per 10 mm, shared/notes), more for 3.5 mm.
+        yield_moment_nm: motor force cap = the bending moment at which the wire yields
+            (0.01 N·m held a 2 mm wire as a 0.2 m cantilever, shared/notes).
+        elastic_angle_rad: per-joint deviation beyond which the deformation is plastic.
+        kp, kd: joint motor gains (shared/notes: kp ≈ 1, kd ≈ 1 with inertia × 1000).
+        inertia_scale: rotational inertia multiplier that keeps the joint springs stable.
+    """
+
+    name: str
+    diameter_m: float = 0.002
+    segments: int = 14
+    segment_length_m: float = 0.015
+    ferrule_length_m: float = 0.018
+    ferrule_diameter_m: float = 0.0026
+    rgba: tuple[float, float, float, float] = (0.8, 0.1, 0.1, 1.0)
+    mass_per_m_kg: float = 0.0157
+    yield_moment_nm: float = 0.01
+    elastic_angle_rad: float = 0.02
+    kp: float = 1.0
+    kd: float = 1.0
+    inertia_scale: float = 1000.0
+    lateral_friction: float = 0.8
+    spinning_friction: float = 0.3
+
+    @property
+    def radius_m(self) -> float:
+        return self.diameter_m / 2
+
+    @property
+    def length_m(self) -> float:
+        """Flexible part plus ferrule."""
+        return self.segments * self.segment_length_m + self.ferrule_length_m
+
+
+def wire_2mm(name: str, rgba: tuple[float, float, float, float]) -> WireSpec:
+    return WireSpec(name=name, rgba=rgba)
+
+
+def wire_3_5mm(name: str, rgba: tuple[float, float, float, float]) -> WireSpec:
+    # A 3.5 mm wire: about 3× the copper of the 2 mm one, so ~3× the yield moment and mass.
+    return WireSpec(
+        name=name,
+        diameter_m=0.0035,
+        ferrule_diameter_m=0.004,
+        rgba=rgba,
+        mass_per_m_kg=0.04,
+        yield_moment_nm=0.03,
+    )
+
+
+def _capsule_inertia(mass: float, radius: float, length: float, scale: float) -> list[float]:
+    # Solid cylinder about its centre, axis along x.
+    axial = 0.5 * mass * radius**2
+    transverse = mass * (3 * radius**2 + length**2) / 12
+    return [axial * scale, transverse * scale, transverse * scale]
+
+
+def shape_rest_angles(spec: WireSpec, shape: str, amount_rad: float = 0.6) -> np.ndarray:
+    """Rest angles (2 per node: about z, about y) for a named shape of the free end.
+
+    Args:
+        spec: the wire.
+        shape: ``straight``; ``c1`` a single curve of the last 40 % of the wire (thesis
+            Fig. 4.1a); ``c2`` an s-shape: one curve then the opposite one (Fig. 4.1b).
+        amount_rad: the total bend of each curve.
+
+    Returns:
+        (2 * (segments - 1),) angles, [z0, y0, z1, y1, ...] from the root.
+    """
+    joints = spec.segments - 1
+    angles = np.zeros((joints, 2))
+    if shape == "straight":
+        return angles.ravel()
+    span = max(2, round(joints * 0.4))
+    if shape == "c1":
+        angles[-span:, 0] = amount_rad / span
+    elif shape == "c2":
+        half = span // 2
+        angles[-span:-half, 0] = amount_rad / (span - half)
+        angles[-half:, 0] = -amount_rad / half
+    else:
+        raise ValueError(f"unknown wire shape '{shape}' (straight, c1, c2)")
+    return angles.ravel()
+
+
+class Wire:
+    """One wire in a PyBullet world.
+
+    Args:
+        client: the physics client id.
+        spec: what the wire is made of.
+        root_pose: (4, 4) world pose of the wire's root frame (wire along its +x).
+        rest_angles: the initial rest shape (see :func:`shape_rest_angles`); straight if None.
+    """
+
+    def __init__(
+        self,
+        client: int,
+        spec: WireSpec,
+        root_pose: np.ndarray,
+        rest_angles: Sequence[float] | None = None,
+    ):
+        self.client = client
+        self.spec = spec
+        n = spec.segments
+        self.rest = np.array(rest_angles if rest_angles is not None else np.zeros(2 * (n - 1)), dtype=float)
+        if self.rest.shape != (2 * (n - 1),):
+            raise ValueError(f"rest angles: expected {2 * (n - 1)} values, got {self.rest.shape}")
+        length, radius = spec.segment_length_m, spec.radius_m
+        seg_mass = spec.mass_per_m_kg * length
+        capsule = p.createCollisionShape(
+            p.GEOM_CAPSULE,
+            radius=radius,
+            height=length,
+            collisionFramePosition=[length / 2, 0, 0],
+            collisionFrameOrientation=_Z_TO_X,
+            physicsClientId=client,
+        )
+        capsule_visual = p.createVisualShape(
+            p.GEOM_CAPSULE,
+            radius=radius,
+            length=length,
+            rgbaColor=spec.rgba,
+            visualFramePosition=[length / 2, 0, 0],
+            visualFrameOrientation=_Z_TO_X,
+            physicsClientId=client,
+        )
+        f_len, f_rad = spec.ferrule_length_m, spec.ferrule_diameter_m / 2
+        ferrule = p.createCollisionShape(
+            p.GEOM_CYLINDER,
+            radius=f_rad,
+            height=f_len,
+            collisionFramePosition=[f_len / 2, 0, 0],
+            collisionFrameOrientation=_Z_TO_X,
+            physicsClientId=client,
+        )
+        ferrule_visual = p.createVisualShape(
+            p.GEOM_CYLINDER,
+            radius=f_rad,
+            length=f_len,
+            rgbaColor=(0.75, 0.75, 0.72, 1.0),  # tinned copper
+            visualFramePosition=[f_len / 2, 0, 0],
+            visualFrameOrientation=_Z_TO_X,
+            physicsClientId=client,
+        )
+        knuckle_mass = seg_mass * 0.05
+        masses, collisions, visuals, positions, inertial_pos, parents, axes = [], [], [], [], [], [], []
+        inertias = []
+        # Links: for each node after the root, a knuckle (revolute about z) at the end of
+        # the previous capsule, then a capsule (revolute about y); finally the ferrule
+        # fixed to the last capsule.
+        for node in range(1, n):
+            parent_capsule = 0 if node == 1 else 2 * (node - 1)  # link index + 1 (0 = base)
+            masses += [knuckle_mass, seg_mass]
+            collisions += [-1, capsule]
+            visuals += [-1, capsule_visual]
+            positions += [[length, 0, 0], [0, 0, 0]]
+            inertial_pos += [[0, 0, 0], [length / 2, 0, 0]]
+            parents += [parent_capsule, len(masses) - 1]
+            axes += [[0, 0, 1], [0, 1, 0]]
+            inertias += [
+                [knuckle_mass * radius**2 * spec.inertia_scale] * 3,
+                _capsule_inertia(seg_mass, radius, length, spec.inertia_scale),
+            ]
+        ferrule_mass = 8960 * math.pi * f_rad**2 * f_len * 0.6  # copper, hollow-ish sleeve
+        masses.append(ferrule_mass)
+        collisions.append(ferrule)
+        visuals.append(ferrule_visual)
+        positions.append([length, 0, 0])
+        inertial_pos.append([f_len / 2, 0, 0])
+        parents.append(2 * (n - 1))
+        axes.append([0, 0, 1])
+        inertias.append(_capsule_inertia(ferrule_mass, f_rad, f_len, spec.inertia_scale))
+        joint_types = [p.JOINT_REVOLUTE] * (2 * (n - 1)) + [p.JOINT_FIXED]
+        count = len(masses)
+        # PyBullet places a multibody by its base's inertial frame, half a segment along x.
+        self._base_com_offset = np.array([length / 2, 0.0, 0.0])
+        position, orientation = _pose_to_pq(root_pose)
+        position = (np.asarray(root_pose)[:3, :3] @ self._base_com_offset + position).tolist()
+        self.body = p.createMultiBody(
+            baseMass=seg_mass,
+            baseCollisionShapeIndex=capsule,
+            baseVisualShapeIndex=capsule_visual,
+            basePosition=position,
+            baseOrientation=orientation,
+            baseInertialFramePosition=[length / 2, 0, 0],
+            linkMasses=masses,
+            linkCollisionShapeIndices=collisions,
+            linkVisualShapeIndices=visuals,
+            linkPositions=positions,
+            linkOrientations=[[0, 0, 0, 1]] * count,
+            linkInertialFramePositions=inertial_pos,
+            linkInertialFrameOrientations=[[0, 0, 0, 1]] * count,
+            linkParentIndices=parents,
+            linkJointTypes=joint_types,
+            linkJointAxis=axes,
+            physicsClientId=client,
+        )
+        self.joint_indices = list(range(2 * (n - 1)))
+        self.ferrule_link = count - 1
+        self.capsule_links = [-1, *range(1, 2 * (n - 1), 2)]
+        base_inertia = _capsule_inertia(seg_mass, radius, length, spec.inertia_scale)
+        p.changeDynamics(
+            self.body, -1, mass=seg_mass, localInertiaDiagonal=base_inertia, physicsClientId=client
+        )
+        for link, inertia in enumerate(inertias):
+            # shared/notes: localInertiaDiagonal without mass= sets the mass to NaN.
+            p.changeDynamics(
+                self.body, link, mass=masses[link], localInertiaDiagonal=inertia, physicsClientId=client
+            )
+        for link in [-1, *range(count)]:
+            p.changeDynamics(
+                self.body,
+                link,
+                lateralFriction=spec.lateral_friction,
+                spinningFriction=spec.spinning_friction,
+                rollingFriction=1e-4,  # shared/notes: stops the chain rolling and drifting
+                linearDamping=0.04,
+                angularDamping=0.04,
+                physicsClientId=client,
+            )
+        for joint, angle in zip(self.joint_indices, self.rest, strict=True):
+            p.resetJointState(self.body, joint, angle, physicsClientId=client)
+        self._drive()
+
+    # shape ---------------------------------------------------------------------------------
+    def _drive(self) -> None:
+        n = len(self.joint_indices)
+        p.setJointMotorControlArray(
+            self.body,
+            self.joint_indices,
+            p.POSITION_CONTROL,
+            targetPositions=self.rest.tolist(),
+            targetVelocities=[0.0] * n,
+            forces=[self.spec.yield_moment_nm] * n,
+            positionGains=[self.spec.kp] * n,
+            velocityGains=[self.spec.kd] * n,
+            physicsClientId=self.client,
+        )
+
+    def joint_angles(self) -> np.ndarray:
+        states = p.getJointStates(self.body, self.joint_indices, physicsClientId=self.client)
+        return np.array([s[0] for s in states])
+
+    def update_plasticity(self) -> bool:
+        """Let the rest shape follow joints bent past the elastic angle (the plastic set).
+
+        Returns:
+            Whether any rest angle moved.
+        """
+        angles = self.joint_angles()
+        deviation = angles - self.rest
+        limit = self.spec.elastic_angle_rad
+        over = np.abs(deviation) > limit
+        if not over.any():
+            return False
+        self.rest[over] = angles[over] - np.sign(deviation[over]) * limit
+        self._drive()
+        return True
+
+    def set_rest_shape(self, rest_angles: Sequence[float], reset: bool = True) -> None:
+        """Give the wire a new rest shape (a bent wire fault), optionally placing it there."""
+        self.rest = np.array(rest_angles, dtype=float)
+        if reset:
+            for joint, angle in zip(self.joint_indices, self.rest, strict=True):
+                p.resetJointState(self.body, joint, angle, physicsClientId=self.client)
+        self._drive()
+
+    # where things are ----------------------------------------------------------------------
+    def ferrule_pose(self) -> np.ndarray:
+        """(4, 4) world pose of the ferrule: origin at its root end, x out of the tip."""
+        state = p.getLinkState(
+            self.body, self.ferrule_link, computeForwardKinematics=True, physicsClientId=self.client
+        )
+        return _pq_to_pose(state[4], state[5])
+
+    def tip_position(self) -> np.ndarray:
+        """World position of the ferrule's tip, (3,) m."""
+        pose = self.ferrule_pose()
+        return pose[:3, 3] + pose[:3, 0] * self.spec.ferrule_length_m
+
+    def root_pose(self) -> np.ndarray:
+        """(4, 4) world pose of the wire's root frame."""
+        pose = _pq_to_pose(*p.getBasePositionAndOrientation(self.body, physicsClientId=self.client))
+        pose[:3, 3] -= pose[:3, :3] @ self._base_com_offset
+        return pose
+
+    def centreline(self) -> np.ndarray:
+        """(segments + 2, 3) world points from the root to the ferrule tip."""
+        points = [self.root_pose()[:3, 3]]
+        for link in self.capsule_links[1:]:
+            state = p.getLinkState(
+                self.body, link, computeForwardKinematics=True, physicsClientId=self.client
+            )
+            points.append(np.array(state[4]))
+        ferrule = self.ferrule_pose()
+        points.append(ferrule[:3, 3])
+        points.append(self.tip_position())
+        return np.array(points)
+
+    def link_ids(self) -> list[int]:
+        return [-1, *range(p.getNumJoints(self.body, physicsClientId=self.client))]
+
+    def max_speed_m_s(self) -> float:
+        """The fastest link's linear speed: explosion and settling checks."""
+        speeds = [np.linalg.norm(p.getBaseVelocity(self.body, physicsClientId=self.client)[0])]
+        for link in range(p.getNumJoints(self.body, physicsClientId=self.client)):
+            state = p.getLinkState(self.body, link, computeLinkVelocity=True, physicsClientId=self.client)
+            speeds.append(np.linalg.norm(state[6]))
+        return float(max(speeds))
+
+
+def _pose_to_pq(pose: np.ndarray) -> tuple[list[float], list[float]]:
+    from wiring_bt.backend import Pose
+
+    q = Pose.from_matrix(pose).quaternion_xyzw
+    return pose[:3, 3].tolist(), q.tolist()
+
+
+def _pq_to_pose(position: Sequence[float], quaternion: Sequence[float]) -> np.ndarray:
+    pose = np.eye(4)
+    pose[:3, :3] = np.array(p.getMatrixFromQuaternion(quaternion)).reshape(3, 3)
+    pose[:3, 3] = position
+    return pose

@@ -1,0 +1,370 @@
+"""The simulated world: wires, grasps, the tactile pad, the wrist F/T, cameras and faults,
+checked from inside the simulator."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from sim.backend import PyBulletBackend
+from sim.scene import load_scene_file
+from sim.tactile import PadContact, TactileSpec, taxel_pattern
+from sim.wire import Wire, WireSpec, shape_rest_angles
+from tests.conftest import run_cli
+from tests.simworld import World
+from wiring_bt.backend import BackendConfig
+from wiring_bt.errors import UserError
+from wiring_bt.faults import parse_plan
+from wiring_bt.runner import Runner, RunOptions, prepare
+
+RACK_TOP_Z = 0.08  # sim/scenes/switchgear.yaml: rack centre z 0.04, height 0.08
+
+
+@pytest.fixture
+def world():
+    made: list[World] = []
+
+    def make(**kwargs) -> World:
+        made.append(World(**kwargs))
+        return made[-1]
+
+    yield make
+    for w in made:
+        w.close()
+
+
+# the wire ------------------------------------------------------------------------------------
+
+
+def _free_wire(shape: str = "straight", dt: float = 0.0025):
+    client = p.connect(p.DIRECT)
+    p.setGravity(0, 0, -9.81, physicsClientId=client)
+    p.setTimeStep(dt, physicsClientId=client)
+    p.setPhysicsEngineParameter(numSolverIterations=50, physicsClientId=client)
+    spec = WireSpec("W", kp=0.1)
+    root = np.eye(4)
+    root[:3, 3] = [0, 0, 0.5]
+    wire = Wire(client, spec, root, shape_rest_angles(spec, shape))
+    # Clamp the root: a cantilever, as the notes' beam-theory check.
+    p.createConstraint(
+        wire.body,
+        -1,
+        -1,
+        -1,
+        p.JOINT_FIXED,
+        [0, 0, 0],
+        [-spec.segment_length_m / 2, 0, 0],
+        [0, 0, 0.5],
+        physicsClientId=client,
+    )
+    return client, spec, wire
+
+
+def _run(client: int, seconds: float, wire: Wire, dt: float = 0.0025, push=None) -> None:
+    for i in range(int(seconds / dt)):
+        if push is not None:
+            p.applyExternalForce(
+                wire.body,
+                wire.ferrule_link,
+                push,
+                wire.tip_position().tolist(),
+                p.WORLD_FRAME,
+                physicsClientId=client,
+            )
+        p.stepSimulation(physicsClientId=client)
+        if i % 4 == 3:
+            wire.update_plasticity()
+
+
+def test_cantilever_sag_matches_beam_theory_and_springs_back() -> None:
+    client, _, wire = _free_wire()
+    try:
+        _run(client, 2.0, wire)
+        sag_mm = 1000 * (0.5 - wire.tip_position()[2])
+        # Beam theory, EI ≈ 0.02 N·m² (shared/notes), 0.228 m wire of 0.157 g/cm: ≈ 1.5 mm.
+        assert 0.5 < sag_mm < 4.0
+        _run(client, 1.0, wire, push=[0, 0.02, 0])
+        pushed_mm = 1000 * wire.tip_position()[1]
+        assert pushed_mm > 1.0  # elastic deflection under 0.02 N
+        _run(client, 2.0, wire)
+        assert abs(1000 * wire.tip_position()[1]) < 0.2  # springs back
+        _run(client, 1.0, wire, push=[0, 0.3, 0])
+        _run(client, 2.0, wire)
+        assert 1000 * wire.tip_position()[1] > 50  # a large push leaves a plastic set
+    finally:
+        p.disconnect(client)
+
+
+@pytest.mark.parametrize("shape", ["c1", "c2"])
+def test_a_bent_wire_keeps_its_shape_at_rest(shape: str) -> None:
+    client, _, wire = _free_wire(shape)
+    try:
+        _run(client, 0.05, wire)
+        bent = wire.centreline()
+        _run(client, 3.0, wire)
+        after = wire.centreline()
+        assert np.max(np.linalg.norm(after - bent, axis=1)) < 0.003
+        tip_off_axis = np.linalg.norm(after[-1, 1:] - [0, 0.5])
+        assert tip_off_axis > 0.015  # really bent (the fault is visible)
+        heading_deg = np.degrees(np.arccos(np.clip(wire.ferrule_pose()[0, 0], -1, 1)))
+        if shape == "c1":
+            assert heading_deg > 20  # a single curve turns the ferrule
+        else:
+            assert heading_deg < 5  # an s-shape: offset sideways, the ferrule parallel again
+    finally:
+        p.disconnect(client)
+
+
+def test_wires_neither_explode_nor_tunnel_at_rest_for_10_s(world) -> None:
+    w = world()
+    backend = w.backend
+    for name in backend.scene.wires:
+        backend._set_asleep(name, False)  # simulate them all, not asleep
+    w.wait(10.0)
+    for name, slot in backend.scene.wires.items():
+        line = slot.wire.centreline()
+        assert slot.wire.max_speed_m_s() < 0.01, name
+        on_rack = line[:, 0] > 0.50 + 0.005  # the part lying on the rack (front edge at x = 0.50)
+        assert np.all(line[on_rack, 2] > RACK_TOP_Z), f"{name} sank into the rack"
+        assert np.all(np.abs(line[:, 2] - (RACK_TOP_Z + slot.spec.radius_m)) < 0.01), name
+
+
+def test_pick_lift_hold_keeps_the_wire_in_the_fingers(world) -> None:
+    w = world()
+    samples: list[tuple[float, float]] = []
+    w.watchers.append(lambda w: samples.append((w.wire().max_speed_m_s(), w.wire().centreline()[:, 2].min())))
+    tip0 = w.wire().tip_position()
+    w.pick("W1")
+    w.wait(2.0)
+    assert w.backend.grasped_wire == "W1"
+    assert w.wire().tip_position()[2] - tip0[2] > 0.08
+    assert max(s for s, _ in samples) < 0.5  # no explosion during the lift
+    # The wire did not slip through the pads: its grasp point stayed at the TCP.
+    line = w.wire().centreline()
+    assert np.min(np.linalg.norm(line - w.backend.tcp_pose()[:3, 3], axis=1)) < 0.01
+    frame = w.backend.tactile()
+    assert frame.taxels_n.sum() > 0.5 and np.all(np.isfinite(frame.taxels_n))
+
+
+def test_pick_wire_demo_tree_lifts_the_ferrule_and_feels_it(tmp_path) -> None:
+    log: list[dict] = []
+
+    class Probe(PyBulletBackend):
+        def step(self, period_s: float) -> None:
+            super().step(period_s)
+            wire = self.scene.wires["W1"].wire
+            log.append(
+                {
+                    "t": self.time_s(),
+                    "tip_z": wire.tip_position()[2],
+                    "taxels": self.tactile().taxels_n.sum(),
+                    "held": self.grasped_wire == "W1",
+                }
+            )
+
+    options = RunOptions(out_dir=tmp_path / "run", console=None)
+    result = Runner(prepare("trees/pick_wire_demo.yaml", options), options).run(backend_factory=Probe)
+    assert result.status == "SUCCESS", result.summary["reason"]
+    rise = log[-1]["tip_z"] - log[0]["tip_z"]
+    assert rise >= 0.08
+    hold = [entry for entry in log if entry["t"] > log[-1]["t"] - 2.0]
+    assert all(entry["held"] for entry in hold)
+    assert all(entry["taxels"] > 0 for entry in hold)  # the tactile frame is non-zero while held
+
+
+def test_cli_runs_the_pick_demo(tmp_path) -> None:
+    result = run_cli("run", "trees/pick_wire_demo.yaml", "--out", str(tmp_path / "r"), "--quiet", timeout=300)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert (
+        summary["status"] == "SUCCESS"
+        and summary["backend"] == "pybullet"
+        and summary["scene"] == "switchgear"
+    )
+    assert "pybullet build time" not in result.stderr
+
+
+def test_a_pressed_tip_pushes_back_on_the_wrist(world) -> None:
+    w = world()
+    w.pick("W1", lift_m=0.03)
+    w.wait(0.5)
+    rest = w.backend.wrist_wrench().force_n.copy()
+    # Over the rack top, the ferrule hangs 1-2 cm above it: go down until the tip presses.
+    w.move_by([0.03, 0, 0])
+    forces = []
+    w.watchers.append(lambda w: forces.append(np.linalg.norm(w.backend.wrist_wrench().force_n - rest)))
+    w.move_by([0, 0, -0.045], speed_m_s=0.01)
+    w.wait(0.3)
+    assert max(forces) > 0.1  # N: measurable, from the wire pressing on the rack
+
+
+# the tactile pad -----------------------------------------------------------------------------
+
+
+def _asymmetry(taxels: np.ndarray) -> float:
+    grid = taxels.reshape(4, 4)
+    return float((grid[:, 2:].sum() - grid[:, :2].sum()) / max(grid.sum(), 1e-9))
+
+
+def test_taxel_pattern_is_symmetric_under_normal_load_and_not_under_shear() -> None:
+    spec = TactileSpec()
+    centre = np.zeros(2)
+    press = taxel_pattern(spec, [PadContact(centre, 3.0, np.zeros(2))]).reshape(4, 4)
+    assert press.sum() == pytest.approx(3.0)
+    np.testing.assert_allclose(press, press[:, ::-1], atol=1e-12)
+    np.testing.assert_allclose(press, press[::-1, :], atol=1e-12)
+    sheared = taxel_pattern(spec, [PadContact(centre, 3.0, np.array([1.0, 0.0]))])
+    assert _asymmetry(sheared) > 0.1
+    assert _asymmetry(taxel_pattern(spec, [PadContact(centre, 3.0, np.array([-1.0, 0.0]))])) < -0.1
+
+
+def test_the_simulated_pad_sees_a_press_symmetric_and_a_shear_asymmetric(world) -> None:
+    w = world()
+    backend = w.backend
+    client = backend.client
+    p.setGravity(0, 0, 0, physicsClientId=client)
+    pad = backend.link_pose("tactile_pad")
+    # A 10 mm block on the pad's face (the wire side is the pad's -y).
+    half = 0.005
+    block = p.createMultiBody(
+        0.01,
+        p.createCollisionShape(p.GEOM_BOX, halfExtents=[half] * 3, physicsClientId=client),
+        basePosition=(pad[:3, 3] - pad[:3, 1] * (half + 0.0002)).tolist(),
+        physicsClientId=client,
+    )
+    p.changeDynamics(block, -1, lateralFriction=1.0, physicsClientId=client)
+
+    def press(force_pad: np.ndarray, seconds: float = 0.3) -> np.ndarray:
+        for _ in range(int(seconds / backend.time_step_s)):
+            world_force = pad[:3, :3] @ force_pad
+            centre = p.getBasePositionAndOrientation(block, physicsClientId=client)[0]
+            p.applyExternalForce(
+                block, -1, world_force.tolist(), centre, p.WORLD_FRAME, physicsClientId=client
+            )
+            p.stepSimulation(physicsClientId=client)
+        backend._time_s += seconds
+        return backend.tactile_sensor.measure(backend.pad_contacts()) - backend.tactile_sensor.offsets
+
+    # Hold the fingers still, then press along +y (into the pad).
+    normal = press(np.array([0.0, 2.0, 0.0]))
+    assert normal.sum() > 1.0
+    assert abs(_asymmetry(normal)) < 0.1
+    shear = press(np.array([0.6, 2.0, 0.0]))
+    assert _asymmetry(shear) > abs(_asymmetry(normal)) + 0.1
+
+
+def test_tactile_frames_come_at_40_hz(world) -> None:
+    w = world()
+    times = set()
+    for _ in range(50):
+        w.tick()
+        times.add(round(w.backend.tactile().time_s, 4))
+    assert len(times) in (20, 21)  # 0.5 s at 25 ms
+
+
+# the wrist F/T -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("load", [[0.0, 0.0, -5.0], [3.0, 0.0, 0.0], [0.0, 4.0, 1.0]])
+def test_the_wrist_reads_a_known_load_within_10_percent(world, load) -> None:
+    w = world()
+    backend = w.backend
+    w.wait(0.3)
+    at_rest = backend.wrist_wrench()
+    assert np.linalg.norm(at_rest.force_n) < 0.05  # the hand's weight is compensated
+    load = np.array(load)
+    for _ in range(60):
+        pad = backend.link_pose("tactile_pad")
+        for _ in range(4):
+            p.applyExternalForce(
+                backend.robot.body,
+                backend.pad_link,
+                load.tolist(),
+                pad[:3, 3].tolist(),
+                p.WORLD_FRAME,
+                physicsClientId=backend.client,
+            )
+            p.stepSimulation(physicsClientId=backend.client)
+    hand = backend.link_pose("panda_hand")
+    measured_world = hand[:3, :3] @ backend.wrist_wrench().force_n
+    assert np.linalg.norm(measured_world - load) <= 0.1 * np.linalg.norm(load)
+
+
+# cameras and faults --------------------------------------------------------------------------
+
+
+def test_cameras_return_frames_and_a_blackout_blacks_one_out(world) -> None:
+    w = world(inject=["camera_blackout:camera=hand"])
+    hand, side = w.backend.capture("hand"), w.backend.capture("side")
+    assert hand.image_rgb.shape == (240, 320, 3) and not hand.image_rgb.any()
+    assert side.image_rgb.any()
+    with pytest.raises(Exception, match="has no camera 'top'"):
+        w.backend.capture("top")
+
+
+def test_tactile_dropout_answers_nan(world) -> None:
+    w = world(inject=["tactile_dropout:mode=nan,after_s=0.1"])
+    w.wait(0.2)
+    frame = w.backend.tactile()
+    assert not frame.valid and np.isnan(frame.taxels_n).all()
+
+
+def test_terminal_displaced_and_hole_misaligned_move_the_truth_not_the_nominal(world) -> None:
+    plain = world(seed=3)
+    moved = world(seed=3, inject=["terminal_displaced:wire=W2,mm=20", "hole_misaligned:terminal=X1.3,mm=3"])
+    for name in ("W1", "W2"):
+        assert np.allclose(
+            plain.backend.named_poses()[name].position_m, moved.backend.named_poses()[name].position_m
+        )
+    shift = np.linalg.norm(moved.wire("W2").root_pose()[:3, 3] - plain.wire("W2").root_pose()[:3, 3])
+    assert 0.005 < shift < 0.025
+    assert np.linalg.norm(moved.wire("W1").root_pose()[:3, 3] - plain.wire("W1").root_pose()[:3, 3]) < 1e-3
+    terminals_plain, terminals_moved = plain.backend.scene.terminals, moved.backend.scene.terminals
+    offset = np.linalg.norm(terminals_moved["X1.3"].true[:3, 3] - terminals_plain["X1.3"].true[:3, 3])
+    assert offset == pytest.approx(0.003, abs=1e-6)
+    assert np.allclose(terminals_moved["X1.2"].true, terminals_plain["X1.2"].true)
+
+
+def test_unreachable_target_puts_the_wire_out_of_reach(world) -> None:
+    w = world(inject=["unreachable_target:wire=W3"])
+    true_tip = w.wire("W3").tip_position()
+    assert np.linalg.norm(true_tip[:2]) > 1.0
+
+
+def test_grasp_slip_slides_the_wire_in_the_fingers(world) -> None:
+    def slide(inject) -> float:
+        w = world(inject=inject)
+        w.pick("W1", lift_m=0.0)
+        before = w.wire().ferrule_pose()[:3, 3] - w.backend.tcp_pose()[:3, 3]
+        w.move_by([0.0, 0.06, 0.08])
+        w.wait(0.3)
+        after = w.wire().ferrule_pose()[:3, 3] - w.backend.tcp_pose()[:3, 3]
+        return float(np.linalg.norm(after - before))
+
+    assert slide([]) < 0.002
+    assert slide(["grasp_slip:wire=W1,mm=8"]) > 0.005
+
+
+def test_rope_tangle_crosses_the_rope(world) -> None:
+    w = world(scene="reshape", inject=["rope_tangle"])
+    w.wait(0.5)
+    line = w.backend.scene.rope.centreline()[:, :2]
+    # Some pair of non-neighbouring points lies closer than the rope's diameter: it crosses.
+    gaps = np.linalg.norm(line[:, None, :] - line[None, :, :], axis=2)
+    far_apart = np.abs(np.arange(len(line))[:, None] - np.arange(len(line))[None, :]) > 3
+    assert gaps[far_apart].min() < 0.01
+
+
+def test_unknown_scene_and_misplaced_faults_are_user_errors() -> None:
+    with pytest.raises(UserError, match=r"unknown scene 'swichgear' \(did you mean 'switchgear'\?\)"):
+        PyBulletBackend(BackendConfig(kind="pybullet", scene="swichgear"))
+    backend = PyBulletBackend(BackendConfig(kind="pybullet", scene="switchgear"))
+    try:
+        with pytest.raises(UserError, match="rope_tangle needs --scene reshape"):
+            backend.start(parse_plan(["rope_tangle"]))
+    finally:
+        backend.close()
+    assert load_scene_file("reshape")["rope"]["segments"] == 20
