@@ -13,6 +13,8 @@ pull slips). Every PyBullet call names its client.
 from __future__ import annotations
 
 import math
+import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -44,6 +46,10 @@ ARM_EFFORT_NM = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)  # URDF effort limits
 GRASP_FRICTION = 1.0  # pad × wire friction coefficient (URDF pads and WireSpec: 1.0 × 0.8 ≈ 0.8-1)
 WAKE_DISTANCE_M = 0.08  # a sleeping wire wakes when the TCP comes this close
 ACTIVE_WIRE_CHECK_S = 0.05
+# Joint servo (PyBullet POSITION_CONTROL gains), tuned so the measured joint velocity follows
+# a jerk-limited stop without ringing (tests/test_motion_skills.py).
+SERVO_POSITION_GAIN = 0.3
+SERVO_VELOCITY_GAIN = 1.0
 
 
 @dataclass
@@ -90,11 +96,14 @@ class PyBulletBackend:
         physics = self.scene_config.get("physics", {})
         self.time_step_s = float(physics.get("time_step", 0.0025))
         self.solver_iterations = int(physics.get("solver_iterations", 50))
+        if config.gui and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+            raise UserError("--gui needs a display: DISPLAY is not set (run headless without --gui)")
         self.client = p.connect(p.GUI if config.gui else p.DIRECT)
         if self.client < 0:
             raise UserError("could not open a PyBullet window (--gui needs a display)")
         self.rng = np.random.default_rng(config.seed)
         self._time_s = 0.0
+        self.period_s = 0.01  # the runner's period, learnt from step()
         self._started = False
         self.faults = FaultPlan()
         self.scene: Scene | None = None
@@ -121,6 +130,7 @@ class PyBulletBackend:
             robot.body, -1, activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=c
         )
         self._arm_target = robot.home_rad.copy()
+        self._arm_previous = robot.home_rad.copy()
         self._arm_velocity = np.zeros(7)
         self._finger_target = FINGER_MAX_M
         self._finger_force = 20.0
@@ -164,12 +174,19 @@ class PyBulletBackend:
     def step(self, period_s: float) -> None:
         if not self._started:
             raise BackendError("pybullet backend: step() before start()")
+        self.period_s = period_s
         c = self.client
         substeps = max(1, round(period_s / self.time_step_s))
-        for _ in range(substeps):
+        start, goal = self._arm_previous, self._arm_target
+        for k in range(substeps):
+            # The servo interpolates between setpoints, as a real controller does, so
+            # the joints see a ramp rather than a step every tick.
+            fraction = (k + 1) / substeps
+            self._drive_arm(start + (goal - start) * fraction)
             self._apply_slip()
             p.stepSimulation(physicsClientId=c)
             self._time_s += self.time_step_s
+        self._arm_previous = goal.copy()
         self._update_grasp_aid()
         for name in self._awake:
             self._wire(name).update_plasticity()
@@ -188,25 +205,26 @@ class PyBulletBackend:
             return
         states = p.getJointStates(self.robot.body, self.robot.arm_joints, physicsClientId=self.client)
         self._arm_target = np.array([s[0] for s in states])
+        self._arm_previous = self._arm_target.copy()
         self._arm_velocity = np.zeros(7)
         self._drive_arm()
 
     def close(self) -> None:
         if self.client >= 0 and p.isConnected(self.client):
-            p.disconnect(self.client)
+            p.disconnect(physicsClientId=self.client)
         self.client = -1
 
     # arm and gripper ----------------------------------------------------------------------
-    def _drive_arm(self) -> None:
+    def _drive_arm(self, target: np.ndarray | None = None) -> None:
         p.setJointMotorControlArray(
             self.robot.body,
             self.robot.arm_joints,
             p.POSITION_CONTROL,
-            targetPositions=self._arm_target.tolist(),
+            targetPositions=(self._arm_target if target is None else target).tolist(),
             targetVelocities=self._arm_velocity.tolist(),
             forces=list(ARM_EFFORT_NM),
-            positionGains=[0.3] * 7,
-            velocityGains=[1.0] * 7,
+            positionGains=[SERVO_POSITION_GAIN] * 7,
+            velocityGains=[SERVO_VELOCITY_GAIN] * 7,
             physicsClientId=self.client,
         )
 
@@ -230,9 +248,8 @@ class PyBulletBackend:
         target = np.asarray(positions_rad, dtype=float)
         if target.shape != (7,) or not np.all(np.isfinite(target)):
             raise BackendError(f"command_joints: expected 7 finite joint angles, got {target!r}")
-        self._arm_velocity = (target - self._arm_target) / 0.01
+        self._arm_velocity = (target - self._arm_target) / self.period_s
         self._arm_target = target
-        self._drive_arm()
 
     def command_gripper(self, width_m: float, force_n: float) -> None:
         """Open or close to ``width_m`` between the pad faces, pushing with at most ``force_n``."""

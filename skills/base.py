@@ -14,8 +14,8 @@ Example::
         PARAMS = (Param("speed", "float", 0.5, "fraction of the joint limits", minimum=0.05, maximum=1.0),)
 
         def run(self, speed: float):
-            motion = self.motion.to_home(speed)
-            while not motion.done:
+            handle = self.motion.move_joints(self.backend.home_rad, speed=speed)
+            while not handle.done:
                 yield
 """
 

@@ -10,11 +10,11 @@ import pybullet as p
 import pytest
 
 from sim.backend import PyBulletBackend
+from sim.harness import World
 from sim.scene import load_scene_file
 from sim.tactile import PadContact, TactileSpec, taxel_pattern
 from sim.wire import Wire, WireSpec, shape_rest_angles
 from tests.conftest import run_cli
-from tests.simworld import World
 from wiring_bt.backend import BackendConfig
 from wiring_bt.errors import UserError
 from wiring_bt.faults import parse_plan

@@ -234,8 +234,6 @@ class Runner:
         while True:
             root_status = self.tree.tick()
             self._observe()
-            if self.motion is not None:
-                self.motion.update(self.clock.now_s)
             if root_status == Status.SUCCESS:
                 return "SUCCESS", None
             if root_status == Status.FAILURE:
@@ -244,6 +242,9 @@ class Runner:
                 return "INTERRUPTED", "interrupted (Ctrl-C)"
             if max_time is not None and self.clock.now_s + TIME_EPS_S >= max_time:
                 return "FAILURE", f"--max-time {max_time:g} s of robot time reached"
+            # One setpoint per step: the motion layer streams exactly what the backend runs.
+            if self.motion is not None:
+                self.motion.update(self.clock.now_s)
             backend.step(period)
             self.clock.advance()
             if self.options.realtime:

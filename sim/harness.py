@@ -1,5 +1,6 @@
-"""A harness that drives the PyBullet backend through the motion layer, tick by tick, as the
-runner does, for physics tests that need to look inside the world between ticks."""
+"""Drive the PyBullet backend through the motion layer tick by tick, as the runner does,
+from Python: for physics tests, benchmarks and experiments that look inside the world
+between ticks (a tree run is the way to do a task; this is the way to study the world)."""
 
 from __future__ import annotations
 
@@ -7,10 +8,11 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from sim.backend import PyBulletBackend
 from wiring_bt.backend import BackendConfig
 from wiring_bt.faults import parse_plan
 from wiring_bt.runner import make_motion
+
+from .backend import PyBulletBackend
 
 PERIOD_S = 0.01
 
@@ -18,8 +20,14 @@ PERIOD_S = 0.01
 class World:
     """A started PyBullet backend with its motion executor and a robot-time clock."""
 
-    def __init__(self, scene: str = "switchgear", seed: int = 0, inject: Sequence[str] = ()):
-        self.backend = PyBulletBackend(BackendConfig(kind="pybullet", scene=scene, seed=seed))
+    def __init__(
+        self,
+        scene: str = "switchgear",
+        seed: int = 0,
+        inject: Sequence[str] = (),
+        backend_class: type[PyBulletBackend] = PyBulletBackend,
+    ):
+        self.backend = backend_class(BackendConfig(kind="pybullet", scene=scene, seed=seed))
         self.backend.start(parse_plan(inject))
         self.motion = make_motion(self.backend, PERIOD_S)
         self.time_s = 0.0

@@ -1,0 +1,247 @@
+"""The motion executor: what skills use to move the arm, one joint setpoint per tick.
+
+A skill asks for a motion (``move_joints``, ``move_to_pose``, ``move_linear``, ``stop``)
+and gets a :class:`MotionHandle`; it then yields ticks until ``handle.done``. The runner
+calls :meth:`MotionExecutor.update` once per control period, which advances the active
+trajectory by one period and streams its setpoint to the backend. Planning happens in the
+call (on this machine class: a joint move ≈ 0.03–0.1 ms; an IK solve ≈ 0.25 ms typically,
+tens of ms when no restart finds the target; a Cartesian line ≈ 20 ms per 10 cm at 5 cm/s,
+see benchmarks/motion.py), and a plan that fails raises there, before anything moves,
+leaving the active motion untouched.
+
+The executor keeps its own commanded state (q, qd, qdd), starting from the measured joint
+state on first use; every new motion is planned from it, velocity and acceleration
+included, so replacing a motion mid-way never makes the setpoints jump.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from wiring_bt.backend import Backend
+
+from .kinematics import Kinematics
+from .trajectory import JointTrajectory, Limits, plan_joint, plan_linear, plan_stop
+
+__all__ = ["MotionExecutor", "MotionHandle"]
+
+_END_GRACE_S = 1e-9
+
+
+class MotionHandle:
+    """One requested motion, as its requester follows it.
+
+    Attributes:
+        duration_s: planned length of the motion, s.
+        target_q: (n,) joint positions where it ends, rad.
+    """
+
+    __slots__ = ("_cancelled", "_done", "duration_s", "target_q")
+
+    def __init__(self, duration_s: float, target_q: np.ndarray, done: bool = False):
+        self.duration_s = float(duration_s)
+        self.target_q = np.array(target_q, dtype=float)
+        self.target_q.setflags(write=False)
+        self._done = done
+        self._cancelled = False
+
+    @property
+    def done(self) -> bool:
+        """The final setpoint of the motion has been commanded."""
+        return self._done
+
+    @property
+    def cancelled(self) -> bool:
+        """The motion was replaced (by stop() or another move) before it was done."""
+        return self._cancelled
+
+    def __repr__(self) -> str:
+        state = "done" if self._done else "cancelled" if self._cancelled else "active"
+        return f"MotionHandle({state}, duration_s={self.duration_s:.3f})"
+
+
+class MotionExecutor:
+    """Plans motions from the commanded state and streams them, one setpoint per tick.
+
+    Args:
+        backend: the robot (the Backend protocol: ``joint_state()``, ``command_joints(q)``).
+        kinematics: the arm's kinematics (IK for pose targets, lines).
+        period_s: the control period, s: each :meth:`update` advances time by this much.
+        limits: joint limits of joint moves and stops; ``Limits.panda()`` (0.3 of velocity
+            and acceleration, 0.1 of jerk) by default.
+
+    Raises:
+        ValueError: non-positive period, or limits for another number of joints.
+    """
+
+    def __init__(
+        self, backend: Backend, kinematics: Kinematics, period_s: float = 0.01, limits: Limits | None = None
+    ):
+        if not period_s > 0.0:
+            raise ValueError(f"period_s must be positive, got {period_s}")
+        limits = Limits.panda() if limits is None else limits
+        if limits.dof != kinematics.dof:
+            raise ValueError(f"limits are for {limits.dof} joints, the arm has {kinematics.dof}")
+        self.backend = backend
+        self.kinematics = kinematics
+        self.period_s = float(period_s)
+        self.limits = limits
+        self.last_update_s: float | None = None
+        self._state: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._trajectory: JointTrajectory | None = None
+        self._handle: MotionHandle | None = None
+        self._ticks = 0  # updates since the active motion started
+
+    @property
+    def busy(self) -> bool:
+        """A motion is being streamed."""
+        return self._trajectory is not None
+
+    @property
+    def commanded_q(self) -> np.ndarray:
+        """(n,) the latest commanded joint positions, rad (the measured ones before any command)."""
+        return self._commanded()[0].copy()
+
+    @property
+    def commanded_qd(self) -> np.ndarray:
+        """(n,) the latest commanded joint velocities, rad/s."""
+        return self._commanded()[1].copy()
+
+    def move_joints(self, q_goal: np.ndarray, speed: float = 1.0) -> MotionHandle:
+        """Jerk-limited joint move to q_goal, ending at rest.
+
+        Args:
+            q_goal: (n,) goal joint positions, rad.
+            speed: fraction in (0, 1] of the executor's limits, as a time scaling (a move
+                from rest at 0.5 takes twice as long).
+
+        Returns:
+            The handle of the new motion (it replaces any active one).
+
+        Raises:
+            Unreachable: q_goal (or an overshoot on the way) is outside the joint limits.
+            ValueError: wrong shape, non-finite values, speed outside (0, 1].
+        """
+        q, qd, qdd = self._commanded()
+        limits = self.limits.time_scaled(speed)
+        bounds = (self.kinematics.lower_rad, self.kinematics.upper_rad)
+        if np.any(np.abs(qd) > limits.velocity) or np.any(np.abs(qdd) > limits.acceleration):
+            # Slowing down mid-motion: Ruckig would brake within the new, lower limits and
+            # run far past (a 0.65 rad/s joint at speed 0.2 overshoots by > 1 rad). Brake
+            # within the executor's limits first, then move at the new speed from rest.
+            brake = plan_stop(q, qd, qdd, self.limits)
+            return self._start(brake.then(plan_joint(brake.final_q, q_goal, limits, position_limits=bounds)))
+        return self._start(plan_joint(q, q_goal, limits, qd, qdd, position_limits=bounds))
+
+    def move_to_pose(self, target: np.ndarray, frame: str = "tcp", speed: float = 1.0) -> MotionHandle:
+        """Joint move to a configuration that puts ``frame`` at ``target``.
+
+        IK is seeded with the commanded joint positions, so the arm keeps its posture
+        where it can.
+
+        Args:
+            target: (4, 4) goal pose of the frame, world.
+            frame: the frame to place.
+            speed: as in :meth:`move_joints`.
+
+        Returns:
+            The handle of the new motion.
+
+        Raises:
+            Unreachable: no IK solution, with the reason.
+            ValueError: unknown frame, target not a rigid transform, speed outside (0, 1].
+        """
+        q_goal = self.kinematics.ik(target, self._commanded()[0], frame)
+        return self.move_joints(q_goal, speed)
+
+    def move_linear(self, target: np.ndarray, frame: str = "tcp", speed_m_s: float = 0.05) -> MotionHandle:
+        """Straight-line move of ``frame`` to ``target`` (orientation by slerp).
+
+        A line is planned from rest: if the arm is moving, it first brakes (jerk-limited)
+        and the line starts where it comes to rest.
+
+        Args:
+            target: (4, 4) goal pose of the frame, world.
+            frame: the frame that moves straight.
+            speed_m_s: linear speed limit, m/s (acceleration and jerk limits are the
+                :func:`plan_linear` defaults).
+
+        Returns:
+            The handle of the new motion.
+
+        Raises:
+            Unreachable: the line leaves the workspace or passes too close to a singularity.
+            ValueError: unknown frame, target not a rigid transform, non-positive speed.
+        """
+        brake = plan_stop(*self._commanded(), self.limits)
+        line = plan_linear(
+            self.kinematics,
+            brake.final_q,
+            target,
+            frame,
+            max_speed_m_s=speed_m_s,
+            period_s=self.period_s,
+            joint_velocity_limit_rad_s=self.limits.velocity,
+        )
+        return self._start(brake.then(line) if brake.duration_s > 0.0 else line)
+
+    def stop(self) -> MotionHandle:
+        """Brake to rest as fast as the limits allow, replacing the active motion.
+
+        Returns:
+            The handle of the stop; already done if the arm was idle.
+        """
+        trajectory = plan_stop(*self._commanded(), self.limits)
+        if trajectory.duration_s == 0.0 and not self.busy:
+            return MotionHandle(0.0, trajectory.final_q, done=True)
+        return self._start(trajectory)
+
+    def update(self, now_s: float) -> None:
+        """Advance the active motion by one period and command its setpoint (or hold).
+
+        Called once per control tick by the runner, never by skills. Exactly one
+        ``backend.command_joints`` per call.
+
+        Args:
+            now_s: robot time of this tick, s (kept as ``last_update_s``; the motion
+                advances by ``period_s`` per call, the runner's tick).
+        """
+        self.last_update_s = float(now_s)
+        if self._trajectory is None or self._handle is None:
+            # Holding: a constant setpoint, so the commanded state is at rest.
+            q = self._commanded()[0]
+            rest = np.zeros(len(q))
+            self._state = (q, rest, rest)
+        else:
+            self._ticks += 1
+            # Ticks times the period (not a running sum, which drifts), and a nanosecond of
+            # grace so that a motion k periods long ends on tick k, exactly at its end state.
+            elapsed_s = self._ticks * self.period_s
+            if elapsed_s >= self._trajectory.duration_s - _END_GRACE_S:
+                self._state = self._trajectory.at(self._trajectory.duration_s)
+                self._handle._done = True
+                self._trajectory, self._handle = None, None
+            else:
+                self._state = self._trajectory.at(elapsed_s)
+        self.backend.command_joints(np.array(self._state[0]))
+
+    # -- internals -----------------------------------------------------------------------
+
+    def _commanded(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self._state is None:
+            measured = self.backend.joint_state()
+            n = self.kinematics.dof
+            q = np.array(measured.positions_rad, dtype=float)
+            qd = np.array(measured.velocities_rad_s, dtype=float)
+            if q.shape != (n,) or qd.shape != (n,):
+                raise ValueError(f"backend joint state has shape {q.shape}, the arm has {n} joints")
+            self._state = (q, qd, np.zeros(n))
+        return self._state
+
+    def _start(self, trajectory: JointTrajectory) -> MotionHandle:
+        if self._handle is not None:
+            self._handle._cancelled = True
+        self._trajectory = trajectory
+        self._handle = MotionHandle(trajectory.duration_s, trajectory.final_q)
+        self._ticks = 0
+        return self._handle
