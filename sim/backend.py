@@ -1,7 +1,7 @@
 """The ``pybullet`` backend (DESIGN §6–8): the switchgear and reshape worlds behind the
 Backend protocol.
 
-Physics runs at a fixed step (2.5 ms by default, 4 sub-steps per 10 ms tick). Only the wire
+Physics runs at a fixed step (1/300 s by default, 3 sub-steps per 10 ms tick). Only the wire
 being handled is simulated fully: the others sleep (Bullet skips them) until the gripper
 comes near. A grasp is held by friction between the pads, plus, once both pads touch the
 wire and the fingers have stopped, a grasp aid: one fixed constraint from the tactile pad
@@ -57,7 +57,7 @@ class _GraspAid:
     wire: str
     link: int
     constraint: int
-    pivot_child: np.ndarray  # (3,) in the wire link's frame
+    pivot_child: np.ndarray  # (3,) the pad's centre of mass in the wire link's inertial frame
     orientation_child: tuple[float, float, float, float]
     slip_left_m: float = 0.0
     slip_axis: np.ndarray | None = None
@@ -94,7 +94,7 @@ class PyBulletBackend:
         self.scene_name = config.scene or self.default_scene
         self.scene_config = load_scene_file(self.scene_name)  # UserError for an unknown scene
         physics = self.scene_config.get("physics", {})
-        self.time_step_s = float(physics.get("time_step", 0.0025))
+        self.time_step_s = float(physics.get("time_step", 1 / 300))
         self.solver_iterations = int(physics.get("solver_iterations", 50))
         if config.gui and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
             raise UserError("--gui needs a display: DISPLAY is not set (run headless without --gui)")
@@ -331,22 +331,26 @@ class PyBulletBackend:
         pad_state = p.getLinkState(
             self.robot.body, self.pad_link, computeForwardKinematics=True, physicsClientId=self.client
         )
+        # Constraint frames are relative to each link's centre of mass, not its URDF frame.
         if link >= 0:
             link_state = p.getLinkState(
                 wire.body, link, computeForwardKinematics=True, physicsClientId=self.client
             )
-            link_pos, link_orn = link_state[4], link_state[5]
+            link_pos, link_orn = link_state[0], link_state[1]
         else:
             link_pos, link_orn = p.getBasePositionAndOrientation(wire.body, physicsClientId=self.client)
         inverse = p.invertTransform(link_pos, link_orn)
-        pad_in_link = p.multiplyTransforms(inverse[0], inverse[1], pad_state[4], pad_state[5])
+        pad_in_link = p.multiplyTransforms(inverse[0], inverse[1], pad_state[0], pad_state[1])
         constraint = p.createConstraint(
             self.robot.body,
             self.pad_link,
             wire.body,
             link,
-            p.JOINT_FIXED,
-            [0, 0, 0],
+            # Prismatic along the pad's normal: the aid holds what friction holds (sliding
+            # along the pad and turning), while the squeeze stays with the fingers, so the
+            # pad's contact forces, and so the taxels, are the fingers' own.
+            p.JOINT_PRISMATIC,
+            [0, 1, 0],
             parentFramePosition=[0, 0, 0],
             childFramePosition=pad_in_link[0],
             childFrameOrientation=pad_in_link[1],

@@ -274,7 +274,6 @@ def build_reshape(
         rgba=(*rope["colour"], 1.0),
         mass_per_m_kg=0.02,
         yield_moment_nm=0.002,
-        kp=0.1,
     )
     start = np.array(rope["start"], dtype=float) + np.array([0.0, 0.0, spec.radius_m + 0.0005])
     heading = math.radians(rope["direction_deg"] + rng.uniform(-5, 5))

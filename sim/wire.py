@@ -40,7 +40,11 @@ class WireSpec:
         yield_moment_nm: motor force cap = the bending moment at which the wire yields
             (0.01 N·m held a 2 mm wire as a 0.2 m cantilever, shared/notes).
         elastic_angle_rad: per-joint deviation beyond which the deformation is plastic.
-        kp, kd: joint motor gains (shared/notes: kp ≈ 1, kd ≈ 1 with inertia × 1000).
+        kp, kd: joint motor gains. The effective bending stiffness depends on kp, the inertia
+            scale, the time step and the solver iterations together (shared/notes): kp 0.15
+            at 1/300 s and 50 iterations (the scenes' physics) gives a 2 mm wire EI ≈
+            0.015–0.03 N·m² (beam theory for it: ≈ 0.02), checked by tests/test_sim.py's
+            cantilever.
         inertia_scale: rotational inertia multiplier that keeps the joint springs stable.
     """
 
@@ -54,7 +58,7 @@ class WireSpec:
     mass_per_m_kg: float = 0.0157
     yield_moment_nm: float = 0.01
     elastic_angle_rad: float = 0.02
-    kp: float = 1.0
+    kp: float = 0.15
     kd: float = 1.0
     inertia_scale: float = 1000.0
     lateral_friction: float = 0.8

@@ -39,12 +39,15 @@ def world():
 # the wire ------------------------------------------------------------------------------------
 
 
-def _free_wire(shape: str = "straight", dt: float = 0.0025):
+PHYSICS_DT_S = 1 / 300  # sim/scenes/*.yaml
+
+
+def _free_wire(shape: str = "straight", dt: float = PHYSICS_DT_S):
     client = p.connect(p.DIRECT)
     p.setGravity(0, 0, -9.81, physicsClientId=client)
     p.setTimeStep(dt, physicsClientId=client)
-    p.setPhysicsEngineParameter(numSolverIterations=50, physicsClientId=client)
-    spec = WireSpec("W", kp=0.1)
+    p.setPhysicsEngineParameter(numSolverIterations=50, physicsClientId=client)  # as the scenes
+    spec = WireSpec("W")
     root = np.eye(4)
     root[:3, 3] = [0, 0, 0.5]
     wire = Wire(client, spec, root, shape_rest_angles(spec, shape))
@@ -63,7 +66,7 @@ def _free_wire(shape: str = "straight", dt: float = 0.0025):
     return client, spec, wire
 
 
-def _run(client: int, seconds: float, wire: Wire, dt: float = 0.0025, push=None) -> None:
+def _run(client: int, seconds: float, wire: Wire, dt: float = PHYSICS_DT_S, push=None) -> None:
     for i in range(int(seconds / dt)):
         if push is not None:
             p.applyExternalForce(

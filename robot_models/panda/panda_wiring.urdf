@@ -348,6 +348,10 @@
       <lateral_friction value="1.0"/>
       <spinning_friction value="0.3"/>
       <rolling_friction value="0.0001"/>
+      <!-- A silicone layer, stiff enough that 3 N squeezes it by 0.1 mm: the contact depth
+           is then set by this spring, not by how far the solver converged. -->
+      <stiffness value="30000.0"/>
+      <damping value="50.0"/>
     </contact>
     <inertial>
       <origin rpy="0 0 0" xyz="0 0.00125 0"/>
@@ -376,6 +380,10 @@
       <lateral_friction value="1.0"/>
       <spinning_friction value="0.3"/>
       <rolling_friction value="0.0001"/>
+      <!-- A silicone layer, stiff enough that 3 N squeezes it by 0.1 mm: the contact depth
+           is then set by this spring, not by how far the solver converged. -->
+      <stiffness value="30000.0"/>
+      <damping value="50.0"/>
     </contact>
     <inertial>
       <origin rpy="0 0 0" xyz="0 -0.00125 0"/>

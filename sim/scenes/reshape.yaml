@@ -20,5 +20,5 @@ cameras:
     target: [0.45, 0.0, 0.0]
     up: [1.0, 0.0, 0.0]   # looking straight down: the image's up is away from the robot
 physics:
-  time_step: 0.0025
-  solver_iterations: 50
+  time_step: 0.0033333333  # 3 sub-steps per 10 ms tick
+  solver_iterations: 50   # with the wire's kp, sets its bending stiffness (sim/wire.py)

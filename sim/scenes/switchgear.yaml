@@ -35,5 +35,5 @@ cameras:
     eye: [0.45, -0.30, 0.30]
     target: [0.45, 0.0, 0.30]
 physics:
-  time_step: 0.0025       # 4 sub-steps per 10 ms tick; the wire's stiffness is tuned for it
-  solver_iterations: 50
+  time_step: 0.0033333333  # 3 sub-steps per 10 ms tick; the wire's stiffness is tuned for it
+  solver_iterations: 50   # with the wire's kp, sets its bending stiffness (sim/wire.py)
