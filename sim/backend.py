@@ -49,6 +49,8 @@ ACTIVE_WIRE_CHECK_S = 0.05
 # Joint servo (PyBullet POSITION_CONTROL gains), tuned so the measured joint velocity follows
 # a jerk-limited stop without ringing (tests/test_motion_skills.py).
 SERVO_POSITION_GAIN = 0.3
+BAD_GRASP_SHIFT_M = 0.03  # bad_grasp short/long: the wire sits this far off along its axis
+BAD_GRASP_TILT_DEG = 30.0  # bad_grasp tilted: beyond the ±20° admissible (thesis §2.6)
 SERVO_VELOCITY_GAIN = 1.0
 
 
@@ -61,6 +63,12 @@ class _GraspAid:
     orientation_child: tuple[float, float, float, float]
     slip_left_m: float = 0.0
     slip_axis: np.ndarray | None = None
+
+
+def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
+    axis = axis / np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * k @ k
 
 
 def _pq(position: Any, quaternion: Any) -> np.ndarray:
@@ -85,6 +93,8 @@ class PyBulletBackend:
             "unreachable_target",
             "grasp_slip",
             "rope_tangle",
+            "bad_grasp",
+            "detection_miss",
         }
     )
     default_scene: ClassVar[str] = "switchgear"
@@ -123,7 +133,11 @@ class PyBulletBackend:
         p.setPhysicsEngineParameter(numSolverIterations=self.solver_iterations, physicsClientId=c)
         if self.config.gui:
             p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=c)
-        self.scene = scene = build_scene(c, self.scene_name, self.config.seed, faults)
+        randomize = bool(self.config.options.get("randomize", False))
+        self.scene = scene = build_scene(c, self.scene_name, self.config.seed, faults, randomize=randomize)
+        self._light_rng = np.random.default_rng([self.config.seed, 0x11]) if randomize else None
+        self._task: tuple[str | None, int | None] = (None, None)
+        self._hand_captures = 0
         robot = scene.robot
         self.robot = robot
         p.changeDynamics(
@@ -259,6 +273,7 @@ class PyBulletBackend:
         self._finger_target, self._finger_force = finger, float(force_n)
         if closing:
             self.tactile_sensor.new_grasp()
+            self._apply_bad_grasp()
         if opening and self._grasp is not None:
             self._release()
         self._drive_fingers()
@@ -498,21 +513,123 @@ class PyBulletBackend:
         torque = reaction[3:] - rotation.T @ (-weight_torque)
         return Wrench(-force, -torque, self._time_s)
 
-    def capture(self, camera: str) -> CameraFrame:
+    def capture(self, camera: str, with_depth: bool = False, with_segmentation: bool = False) -> CameraFrame:
+        """An RGB frame; depth and segmentation only on request, for labelling and tests."""
         if camera not in self._cameras:
             known = ", ".join(sorted(self._cameras)) or "none"
             raise BackendError(f"scene '{self.scene_name}' has no camera '{camera}' (cameras: {known})")
-        frame = self._cameras[camera].capture(self.client, self._time_s)
-        for fault in self.faults.active("camera_blackout"):
+        light = None
+        if self._light_rng is not None:  # domain randomisation: the light comes from anywhere above
+            light = [*self._light_rng.uniform(-1, 1, 2), self._light_rng.uniform(0.3, 1.0)]
+        wire, attempt = self._task
+        hidden = []
+        if camera == "hand":
+            self._hand_captures += 1
+            wires = self.scene.wires if self.scene is not None else {}
+            for fault in self.faults.active("detection_miss", wire=wire, attempt=attempt):
+                if self._hand_captures <= fault.get("views", 1) and wire in wires:
+                    hidden.append(wires[wire].wire)
+        for wire_model in hidden:  # the terminal is not visible in this view
+            p.changeVisualShape(wire_model.body, wire_model.ferrule_link, rgbaColor=[0, 0, 0, 0],
+                                physicsClientId=self.client)
+        try:
+            frame = self._cameras[camera].capture(
+                self.client, self._time_s, with_depth=with_depth, with_segmentation=with_segmentation,
+                light_direction=light,
+            )
+        finally:
+            for wire_model in hidden:
+                p.changeVisualShape(wire_model.body, wire_model.ferrule_link,
+                                    rgbaColor=list(wire_model.spec.ferrule_rgba), physicsClientId=self.client)
+        for fault in self.faults.active("camera_blackout", wire=wire, attempt=attempt):
             if fault.get("camera", "hand") == camera:
                 return black_frame(frame)
         return frame
 
+    def camera_names(self) -> list[str]:
+        return sorted(self._cameras)
+
+    # what the robot is doing (the world uses it to aim faults) ----------------------------
+    def set_task_context(self, wire: str | None, attempt: int | None) -> None:
+        """Skills say which wire and which try they work on, so ``wire=`` and ``attempt=``
+        limits of the fault plan apply to the right moment. Each new context restarts the
+        count of hand-camera views (``detection_miss:views=k`` hides the first k)."""
+        if (wire, attempt) != self._task:
+            self._hand_captures = 0
+        self._task = (wire, attempt)
+
+    def perturb_wire(self, name: str, shift_m: float = 0.0, tilt_deg: float = 0.0) -> None:
+        """Move a wire along its axis (+ towards its root) and pitch it about the TCP in the
+        pads' plane: what a bad grasp meets, and what grasp-data collection samples."""
+        assert self.scene is not None
+        wire = self.scene.wires[name].wire
+        root = wire.root_pose()
+        moved = root.copy()
+        moved[:3, 3] = root[:3, 3] - root[:3, 0] * shift_m
+        if tilt_deg:
+            tcp = self.tcp_pose()
+            turn = _axis_angle(tcp[:3, 1], math.radians(tilt_deg))
+            moved[:3, :3] = turn @ moved[:3, :3]
+            moved[:3, 3] = tcp[:3, 3] + turn @ (moved[:3, 3] - tcp[:3, 3])
+        self._set_asleep(name, False)
+        wire.place(moved)
+
+    def _apply_bad_grasp(self) -> None:
+        """bad_grasp: as the fingers close, the wire sits off the admissible region."""
+        wire_name, attempt = self._task
+        if self.scene is None or wire_name not in self.scene.wires:
+            return
+        faults = self.faults.active("bad_grasp", wire=wire_name, attempt=attempt)
+        if not faults:
+            return
+        wire = self.scene.wires[wire_name].wire
+        tcp = self.tcp_pose()[:3, 3]
+        if np.min(np.linalg.norm(wire.centreline() - tcp, axis=1)) > 0.03:
+            return  # not closing on this wire
+        mode = faults[0].get("mode", "short")
+        # short: the fingers land on the ferrule, almost nothing protrudes; long: far back;
+        # tilted: the wire pitches about the grasp point, in the plane of the pads.
+        if mode == "tilted":
+            self.perturb_wire(wire_name, tilt_deg=BAD_GRASP_TILT_DEG)
+        else:
+            self.perturb_wire(wire_name, shift_m=BAD_GRASP_SHIFT_M if mode == "short" else -BAD_GRASP_SHIFT_M)
+
+    # ground truth for self-labelling (the thesis measured it once by touching) ------------
+    def labelling_truth(self) -> list[dict[str, Any]]:
+        """Every wire end as it really is: name, good (not bad-crimped), tip and ferrule root
+        (3,) world points, diameters. For self-labelled training data (thesis eq. 2.1)."""
+        assert self.scene is not None
+        truth = []
+        for name, slot in self.scene.wires.items():
+            ferrule = slot.wire.ferrule_pose()
+            truth.append(
+                {
+                    "wire": name,
+                    "good": not slot.spec.defective,
+                    "tip": slot.wire.tip_position(),
+                    "root": ferrule[:3, 3].copy(),
+                    "diameter_m": slot.spec.diameter_m,
+                    "ferrule_diameter_m": slot.spec.ferrule_diameter_m,
+                }
+            )
+        return truth
+
+    def reset_arm(self, q: np.ndarray) -> None:
+        """Teleport the arm (data collection only; a run moves through the motion layer)."""
+        for joint, angle in zip(self.robot.arm_joints, q, strict=True):
+            p.resetJointState(self.robot.body, joint, float(angle), physicsClientId=self.client)
+        self._arm_target = np.array(q, dtype=float)
+        self._arm_previous = self._arm_target.copy()
+        self._arm_velocity = np.zeros(7)
+        self._drive_arm()
+
     # what a tree may know ------------------------------------------------------------------
     def named_poses(self) -> dict[str, Pose]:
-        """Nominal TCP targets a tree can name: ``W1`` (grasp the wire, 2.5 cm behind the
-        ferrule, fingers across it, TCP x towards the wire's root), ``X1.1`` (the hole's
-        mouth, x along the hole axis)."""
+        """Nominal poses a tree can name: ``W1`` (a TCP target grasping the wire 2.5 cm
+        behind the ferrule, fingers across it, TCP x towards the wire's root), ``W1.ferrule``
+        (the ferrule's root end, x out of the tip), ``X1.1`` (the hole's mouth, x along the
+        hole axis), ``inspection`` (the TCP target presenting a grasped wire to the side
+        camera)."""
         assert self.scene is not None
         poses: dict[str, Pose] = {}
         rack = self.scene_config.get("rack", {})
@@ -524,8 +641,13 @@ class PyBulletBackend:
             # TCP z down, x along the wire towards its root: the fingers close across the
             # wire, and the wrist stays near its home turn (the wires point at the robot).
             poses[name] = Pose.from_matrix(transform(root[:3, :3] @ rot_z(math.pi) @ rot_x(math.pi), grasp))
+            poses[f"{name}.ferrule"] = Pose.from_matrix(transform(root[:3, :3], ferrule_root))
         for name, terminal in self.scene.terminals.items():
             poses[name] = Pose.from_matrix(terminal.nominal)
+        inspection = self.scene_config.get("inspection")
+        if inspection:
+            # Presenting the wire to the side camera: TCP z down, x towards +x (the grasp's turn).
+            poses["inspection"] = Pose.from_matrix(transform(rot_x(math.pi), inspection["tcp"]))
         return poses
 
     @property

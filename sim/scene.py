@@ -5,7 +5,7 @@ things really are after randomisation and faults)."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +17,7 @@ from wiring_bt.errors import UserError, did_you_mean
 from wiring_bt.faults import FaultPlan
 from wiring_bt.robot import PANDA_ARM_JOINTS, PANDA_FINGER_JOINTS, panda_urdf
 
-from .wire import Wire, WireSpec, shape_rest_angles
+from .wire import Wire, WireSpec, bad_crimped, shape_rest_angles
 
 SCENES_DIR = Path(__file__).resolve().parent / "scenes"
 
@@ -183,6 +183,53 @@ def _terminal_block(client: int, hole_pose: np.ndarray, hole: float, depth: floa
     )
 
 
+DEFECTIVE_SHARE = 0.35  # of the wires get a bad-crimped ferrule in randomised scenes
+
+
+@dataclass(frozen=True)
+class Appearance:
+    """Colours of one randomised scene (the nominal ones when not randomised)."""
+
+    table_rgba: tuple[float, float, float, float] = (0.78, 0.72, 0.62, 1.0)
+    rack_rgba: tuple[float, float, float, float] = (0.25, 0.25, 0.28, 1.0)
+
+    @staticmethod
+    def draw(rng: np.random.Generator | None) -> Appearance:
+        if rng is None:
+            return Appearance()
+        table = (*rng.uniform(0.25, 0.95, 3), 1.0)
+        rack = (*rng.uniform(0.05, 0.6, 3), 1.0)
+        return Appearance(table, rack)
+
+    @staticmethod
+    def wire_rgba(rng: np.random.Generator) -> tuple[float, float, float, float]:
+        # Saturated insulation colours (red, blue, yellow, green, black, white, grey ...).
+        if rng.random() < 0.25:
+            grey = rng.uniform(0.05, 0.9)
+            return (grey, grey, grey, 1.0)
+        hue = rng.uniform(0, 6)
+        c = np.clip(np.abs(((hue + np.array([0, 4, 2])) % 6) - 3) - 1, 0, 1)
+        return (*(0.15 + 0.8 * c), 1.0)
+
+
+def _colour(client: int, body: int, rgba: Any) -> None:
+    p.changeVisualShape(body, -1, rgbaColor=list(rgba), physicsClientId=client)
+
+
+def _add_clutter(client: int, rng: np.random.Generator, scene: Scene, rack_top_z: float) -> None:
+    """Small objects on the table in front of the rack: things that resemble nothing we want."""
+    for index in range(int(rng.integers(2, 7))):
+        size = rng.uniform(0.005, 0.03, 3)
+        size[2] = rng.uniform(0.003, 0.02)
+        x, y = rng.uniform(0.30, 0.48), rng.uniform(-0.25, 0.25)
+        body = _box(client, size, [x, y, size[2] / 2], (*rng.uniform(0, 1, 3), 1.0))
+        p.resetBasePositionAndOrientation(
+            body, [x, y, size[2] / 2], p.getQuaternionFromEuler([0, 0, rng.uniform(0, math.pi)]),
+            physicsClientId=client,
+        )
+        scene.static_bodies[f"clutter{index}"] = body
+
+
 def _perturb(rng: np.random.Generator, pose: np.ndarray, mm: float, deg: float) -> np.ndarray:
     """A pose moved by up to ``mm`` in the plane ⟂ to its x axis and turned by up to ``deg``."""
     offset = rng.uniform(-1, 1, 3) * mm / 1000
@@ -200,6 +247,7 @@ def build_switchgear(
     rng: np.random.Generator,
     faults: FaultPlan,
     fault_rng: np.random.Generator,
+    randomize: bool = False,
 ) -> Scene:
     robot = _load_robot(client, config)
     scene = Scene(name=config["name"], config=config, robot=robot)
@@ -209,14 +257,28 @@ def build_switchgear(
     scene.static_bodies["rack"] = _box(client, rack["size"], rack["center"], [0.25, 0.25, 0.28, 1.0])
     front_x = rack["center"][0] - rack["size"][0] / 2
     top_z = rack["center"][2] + rack["size"][2] / 2
+    appearance = Appearance.draw(rng if randomize else None)
+    _colour(client, scene.static_bodies["table"], appearance.table_rgba)
+    _colour(client, scene.static_bodies["rack"], appearance.rack_rgba)
+    if randomize:
+        _add_clutter(client, rng, scene, top_z)
     entries = config["wires"]
     for index, entry in enumerate(entries):
         spec = _wire_spec(entry, rack)
+        if randomize:
+            spec = replace(spec, rgba=appearance.wire_rgba(rng))
+            if rng.random() < DEFECTIVE_SHARE:
+                spec = bad_crimped(spec)
+        elif entry.get("ferrule") == "bad":
+            spec = bad_crimped(spec)
         y = (index - (len(entries) - 1) / 2) * rack["pitch"]
         # The wire points at the robot (-x): its tip `overhang` past the rack's front edge.
         root_x = front_x - rack["overhang"] + spec.length_m
         nominal = transform(rot_z(math.pi), [root_x, y, top_z + spec.radius_m])
         true = nominal.copy()
+        if randomize:  # where a dedicated machine left it: within a few mm and degrees
+            true[:3, 3] += [rng.uniform(-0.01, 0.01), rng.uniform(-0.008, 0.008), 0.0]
+            true[:3, :3] = true[:3, :3] @ rot_z(math.radians(rng.uniform(-3, 3)))
         for fault in faults.active("terminal_displaced", wire=spec.name):
             mm = fault.get("mm", 15.0)
             direction = fault_rng.uniform(0, 2 * math.pi)
@@ -258,6 +320,7 @@ def build_reshape(
     rng: np.random.Generator,
     faults: FaultPlan,
     fault_rng: np.random.Generator,
+    randomize: bool = False,
 ) -> Scene:
     robot = _load_robot(client, config)
     scene = Scene(name=config["name"], config=config, robot=robot)
@@ -290,8 +353,13 @@ def build_reshape(
 BUILDERS = {"switchgear": build_switchgear, "reshape": build_reshape}
 
 
-def build_scene(client: int, name: str, seed: int, faults: FaultPlan) -> Scene:
-    """Build the preset ``name`` into PyBullet client ``client``, randomised by ``seed``."""
+def build_scene(client: int, name: str, seed: int, faults: FaultPlan, randomize: bool = False) -> Scene:
+    """Build the preset ``name`` into PyBullet client ``client``, randomised by ``seed``.
+
+    With ``randomize`` (domain randomisation for self-labelled training data, thesis §2.5.1
+    and §3.3.3): colours of the table, rack and wires, clutter beside the rack, defective
+    ferrules on some wires, and the wires' places within a few millimetres.
+    """
     config = load_scene_file(name)
     builder = BUILDERS.get(config.get("kind", name))
     if builder is None:
@@ -300,4 +368,4 @@ def build_scene(client: int, name: str, seed: int, faults: FaultPlan) -> Scene:
     # fault moves only what the fault names.
     rng = np.random.default_rng(seed)
     fault_rng = np.random.default_rng([seed, 0xFA17])
-    return builder(client, config, rng, faults, fault_rng)
+    return builder(client, config, rng, faults, fault_rng, randomize)

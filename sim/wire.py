@@ -63,6 +63,8 @@ class WireSpec:
     inertia_scale: float = 1000.0
     lateral_friction: float = 0.8
     spinning_friction: float = 0.3
+    ferrule_rgba: tuple[float, float, float, float] = (0.75, 0.75, 0.72, 1.0)  # tinned copper
+    defective: bool = False  # a bad-crimped ferrule (the detector's second class, thesis §2.5.1)
 
     @property
     def radius_m(self) -> float:
@@ -87,6 +89,19 @@ def wire_3_5mm(name: str, rgba: tuple[float, float, float, float]) -> WireSpec:
         rgba=rgba,
         mass_per_m_kg=0.04,
         yield_moment_nm=0.03,
+    )
+
+
+def bad_crimped(spec: WireSpec) -> WireSpec:
+    """The same wire with a bad-crimped ferrule: a short, flared sleeve showing bare copper."""
+    from dataclasses import replace
+
+    return replace(
+        spec,
+        ferrule_length_m=spec.ferrule_length_m * 0.55,
+        ferrule_diameter_m=spec.ferrule_diameter_m * 1.35,
+        ferrule_rgba=(0.78, 0.45, 0.22, 1.0),  # bare copper strands
+        defective=True,
     )
 
 
@@ -180,7 +195,7 @@ class Wire:
             p.GEOM_CYLINDER,
             radius=f_rad,
             length=f_len,
-            rgbaColor=(0.75, 0.75, 0.72, 1.0),  # tinned copper
+            rgbaColor=spec.ferrule_rgba,
             visualFramePosition=[f_len / 2, 0, 0],
             visualFrameOrientation=_Z_TO_X,
             physicsClientId=client,
@@ -215,10 +230,10 @@ class Wire:
         inertias.append(_capsule_inertia(ferrule_mass, f_rad, f_len, spec.inertia_scale))
         joint_types = [p.JOINT_REVOLUTE] * (2 * (n - 1)) + [p.JOINT_FIXED]
         count = len(masses)
-        # PyBullet places a multibody by its base's inertial frame, half a segment along x.
+        # createMultiBody places the base's link frame; getBasePositionAndOrientation and
+        # resetBasePositionAndOrientation speak of its centre of mass, half a segment along x.
         self._base_com_offset = np.array([length / 2, 0.0, 0.0])
         position, orientation = _pose_to_pq(root_pose)
-        position = (np.asarray(root_pose)[:3, :3] @ self._base_com_offset + position).tolist()
         self.body = p.createMultiBody(
             baseMass=seg_mass,
             baseCollisionShapeIndex=capsule,
@@ -279,6 +294,13 @@ class Wire:
             velocityGains=[self.spec.kd] * n,
             physicsClientId=self.client,
         )
+
+    def place(self, root_pose: np.ndarray) -> None:
+        """Move the whole wire, shape kept, so that its root frame is at ``root_pose``."""
+        position, orientation = _pose_to_pq(root_pose)
+        position = (np.asarray(root_pose)[:3, :3] @ self._base_com_offset + position).tolist()
+        p.resetBasePositionAndOrientation(self.body, position, orientation, physicsClientId=self.client)
+        p.resetBaseVelocity(self.body, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
 
     def joint_angles(self) -> np.ndarray:
         states = p.getJointStates(self.body, self.joint_indices, physicsClientId=self.client)

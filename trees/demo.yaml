@@ -19,6 +19,7 @@ root:
           name: each connection
           items: "{netlist}"
           as: connection
+          report: connections
           child: {subtree: rehearse_connection}
       - parallel:
           name: settle

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -97,6 +98,16 @@ def _parser() -> argparse.ArgumentParser:
     skills.add_argument("name", nargs="?", metavar="NAME")
 
     sub.add_parser("schema", help="print the JSON Schema of tree files")
+
+    train = sub.add_parser(
+        "train",
+        help="train a learned model in the simulator and save its weights",
+        description="Train a learned model on self-labelled simulated data; `wiring-bt train MODEL -h` "
+        "lists its options.",
+        add_help=False,
+    )
+    train.add_argument("model", nargs="?", metavar="MODEL", help="detector, grasp-classifier, ...")
+    train.add_argument("options", nargs=argparse.REMAINDER, help="the model's options")
     return parser
 
 
@@ -115,6 +126,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("wiring-bt: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader went away (`wiring-bt skills | head`): stop quietly.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -247,6 +262,42 @@ def _cmd_skills(args: argparse.Namespace) -> int:
     return 0
 
 
+def _trainer_parser(trainer) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=f"wiring-bt train {trainer.name}", description=trainer.doc)
+    kinds = {"int": int, "float": float, "str": str}
+    for option in trainer.options:
+        flag = "--" + option.name.replace("_", "-")
+        if option.type == "bool":
+            parser.add_argument(flag, action="store_true", default=option.default, help=option.doc)
+        else:
+            parser.add_argument(
+                flag,
+                type=kinds.get(option.type, str),
+                default=None if option.required else option.default,
+                required=option.required,
+                help=f"{option.doc} (default: {option.default})",
+            )
+    return parser
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    registry = default_registry()
+    if args.model in (None, "-h", "--help"):
+        print("wiring-bt train MODEL [options]\n\nmodels:")
+        for trainer in registry.trainers():
+            print(f"  {trainer.name:<20} {trainer.doc}")
+        return 0 if args.model else EXIT_USAGE
+    trainer = registry.trainer(args.model)
+    options = vars(_trainer_parser(trainer).parse_args(args.options))
+    for option in trainer.options:
+        problem = option.check_resolved(options[option.name]) if options[option.name] is not None else None
+        if problem:
+            raise UserError(f"--{option.name.replace('_', '-')}: {problem}")
+    figures = trainer.run(**options)
+    print(json.dumps(dict(figures)))
+    return 0
+
+
 def _cmd_schema(args: argparse.Namespace) -> int:
     print(json.dumps(tree_schema(), indent=2))
     return 0
@@ -258,6 +309,7 @@ _COMMANDS = {
     "show": _cmd_show,
     "skills": _cmd_skills,
     "schema": _cmd_schema,
+    "train": _cmd_train,
 }
 
 

@@ -355,10 +355,13 @@ class Timeout(py_trees.decorators.Decorator):
 class ForEach(py_trees.decorators.Decorator):
     """Run the child once per item, the item under ``as_key``; stop at the first failure."""
 
-    def __init__(self, name: str, child: py_trees.behaviour.Behaviour, items: Any, as_key: str):
+    def __init__(
+        self, name: str, child: py_trees.behaviour.Behaviour, items: Any, as_key: str, report: str | None = None
+    ):
         super().__init__(name=name, child=child)
         self.items_param = items
         self.as_key = as_key
+        self.report = report
         self.items: list[Any] = []
         self.index = 0
         self.failure_reason: str | None = None
@@ -416,12 +419,35 @@ class ForEach(py_trees.decorators.Decorator):
         if status == Status.FAILURE:
             found = failure_reason_of(self.decorated)
             why = f": {found[1]}" if found else ""
+            self._record("FAILURE", found[1] if found else f"{self.decorated.name} failed")
+            for index in range(self.index + 1, len(self.items)):
+                self._record("SKIPPED", "an earlier item failed", index)
             report_failure(self, f"item {self.index + 1} of {len(self.items)} failed{why}")
             return Status.FAILURE
+        self._record("SUCCESS", None)
         if self.index + 1 < len(self.items):
             self._select(self.index + 1)
             return Status.RUNNING
         return Status.SUCCESS
+
+    def terminate(self, new_status: Status) -> None:
+        if new_status == Status.INVALID and self.status == Status.RUNNING and self.items:
+            self._record("HALTED", "halted before it finished")
+            for index in range(self.index + 1, len(self.items)):
+                self._record("SKIPPED", "halted before it started", index)
+
+    def _record(self, status: str, reason: str | None, index: int | None = None) -> None:
+        """One row of the summary table named ``report`` (e.g. ``connections``, DESIGN §9)."""
+        if not self.report:
+            return
+        index = self.index if index is None else index
+        item = self.items[index]
+        row = dict(item) if isinstance(item, Mapping) else {"item": item}
+        attempts = [getattr(n, "attempt", 0) for n in self.decorated.iterate() if isinstance(n, Retry)]
+        tried = index == self.index and status != "SKIPPED"
+        row.update(status=status, attempts=(max(attempts, default=0) or 1) if tried else 0, failure_reason=reason)
+        table = self.context.resources.setdefault("summary", {}).setdefault(self.report, [])
+        table.append(row)
 
 
 # registration -------------------------------------------------------------------------------
@@ -561,10 +587,17 @@ def register_builtins(registry: Registry) -> None:
         _decorator(
             "for_each",
             "Run the child once per item of a list, the item under `as`; stop at the first failure.",
-            lambda n, p, c: ForEach(n, c, p["items"], p["as"]),
+            lambda n, p, c: ForEach(n, c, p["items"], p["as"], p.get("report")),
             [
                 Param("items", "list", REQUIRED, "the list, usually '{key}'"),
                 Param("as", "key", REQUIRED, "blackboard key holding the current item", writes=True),
+                Param(
+                    "report",
+                    "key",
+                    UNSET,
+                    "summary.json table of per-item outcomes (item fields, status, attempts, failure_reason)",
+                    remappable=False,
+                ),
             ],
         )
     )

@@ -173,14 +173,34 @@ class NodeType:
         return self.param_index.get(name)
 
 
+@dataclass(frozen=True)
+class Trainer:
+    """A learned model's training command (``wiring-bt train NAME``).
+
+    Attributes:
+        name: the model's name on the command line (``detector``, ``grasp-classifier``).
+        doc: one line.
+        run: called with the options as keyword arguments; returns the measured figures.
+        options: the command-line options, declared like node params (``--images N``).
+        origin: the plugin that registered it.
+    """
+
+    name: str
+    doc: str
+    run: Callable[..., Mapping[str, Any]]
+    options: tuple[Param, ...] = ()
+    origin: str = "wiring_bt"
+
+
 class Registry:
-    """Node types and backend factories by name."""
+    """Node types, backend factories and model trainers by name."""
 
     def __init__(self) -> None:
         self._nodes: dict[str, NodeType] = {}
         self._aliases: dict[str, str] = {}
         self._backends: dict[str, BackendFactory] = {}
         self._backend_plugins: dict[str, metadata.EntryPoint] = {}
+        self._trainers: dict[str, Trainer] = {}
 
     # node types -------------------------------------------------------------------------
     def register(self, node_type: NodeType, aliases: Iterable[str] = ()) -> None:
@@ -219,6 +239,26 @@ class Registry:
 
     def aliases_of(self, name: str) -> list[str]:
         return sorted(a for a, target in self._aliases.items() if target == name)
+
+    # trainers ---------------------------------------------------------------------------
+    def register_trainer(self, trainer: Trainer) -> None:
+        if trainer.name in self._trainers:
+            raise PluginError(f"trainer '{trainer.name}' registered twice")
+        self._trainers[trainer.name] = trainer
+
+    def trainer(self, name: str) -> Trainer:
+        """The trainer called ``name``.
+
+        Raises:
+            UserError: unknown name (the message lists the known ones).
+        """
+        if name not in self._trainers:
+            known = ", ".join(sorted(self._trainers)) or "none installed"
+            raise UserError(f"unknown model '{name}'{did_you_mean(name, self._trainers)} (models: {known})")
+        return self._trainers[name]
+
+    def trainers(self) -> list[Trainer]:
+        return [self._trainers[name] for name in sorted(self._trainers)]
 
     # backends ---------------------------------------------------------------------------
     def register_backend(self, name: str, factory: BackendFactory) -> None:

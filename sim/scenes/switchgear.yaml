@@ -10,13 +10,15 @@ rack:
   center: [0.60, 0.0, 0.04]
   size: [0.20, 0.34, 0.08]
   overhang: 0.06          # free length past the front edge, ferrule included
-  pitch: 0.06             # between wires (fingers open to ~2 cm, so neighbours stay clear)
+  pitch: 0.05             # between wires (fingers open to ~2 cm, so neighbours stay clear)
   grasp_back: 0.025       # nominal grasp point behind the ferrule's root end
 wires:
   - {name: W1, diameter: 0.002, colour: [0.80, 0.10, 0.10]}
   - {name: W2, diameter: 0.0035, colour: [0.10, 0.25, 0.80]}
   - {name: W3, diameter: 0.002, colour: [0.95, 0.75, 0.10]}
   - {name: W4, diameter: 0.0035, colour: [0.10, 0.60, 0.20]}
+  # A reject: its ferrule is bad-crimped; the detector must not take it for a terminal.
+  - {name: D1, diameter: 0.002, colour: [0.85, 0.85, 0.85], ferrule: bad}
 din_rail:
   name: X1
   # Terminal blocks in a row along x, their 5 mm square holes facing -y (towards the rack).
@@ -29,11 +31,15 @@ din_rail:
 cameras:
   hand: {width: 320, height: 240, fov_y: 58.0}
   side:
+    # Frames the fingers from the side at the inspection pose (thesis §2.5.4: ~0.15 m away).
     width: 320
     height: 240
     fov_y: 40.0
-    eye: [0.45, -0.30, 0.30]
+    eye: [0.45, -0.15, 0.30]
     target: [0.45, 0.0, 0.30]
+inspection:
+  # Where the TCP presents a grasped wire to the side camera (TCP z down, x towards +x).
+  tcp: [0.45, 0.0, 0.30]
 physics:
   time_step: 0.0033333333  # 3 sub-steps per 10 ms tick; the wire's stiffness is tuned for it
   solver_iterations: 50   # with the wire's kp, sets its bending stiffness (sim/wire.py)

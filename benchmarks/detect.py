@@ -1,0 +1,144 @@
+"""Detection, as in thesis Fig. 2.9 and §2.5.1-2.5.3:
+
+1. terminal position error against the number of views (2...20), on a path parallel to the
+   table and on one orthogonal to it (rising along the optical axis), over several wires —
+   detect_terminal run as a one-node tree on the simulator, compared with the truth;
+2. the detector's mAP@0.5 and angle error on held-out self-labelled images (new scenes);
+3. the grasp classifier's precision and recall on bad grasps, on held-out grasps (new worlds).
+
+    python benchmarks/detect.py [--quick]
+
+Last line: {"position_error_mm_10_views": ..., "detector_map50": ..., "angle_error_deg": ...,
+"bad_grasp_precision": ..., "bad_grasp_recall": ...}
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from wiring_bt.registry import default_registry
+from wiring_bt.runner import RunOptions, Runner, prepare
+
+TREE = """
+version: 1
+name: detect_bench
+backend: {{kind: pybullet, scene: switchgear, seed: {seed}}}
+root:
+  detect_terminal: {{wire: {wire}, views: {views}, path: {path}, min_views: 2, out: found}}
+"""
+
+
+def position_errors(wires: list[str], views: list[int], paths: list[str], seed: int) -> dict:
+    """{path: {views: [tip error m per wire]}} from detect_terminal runs against the truth."""
+    factory = default_registry().backend("pybullet")
+    truth: dict[str, np.ndarray] = {}
+
+    def probe(config):
+        backend = factory(config)
+        original_start = backend.start
+
+        def start(faults):
+            original_start(faults)
+            for entry in backend.labelling_truth():
+                truth[entry["wire"]] = entry["tip"]
+
+        backend.start = start
+        return backend
+
+    results: dict = {path: {n: [] for n in views} for path in paths}
+    with tempfile.TemporaryDirectory() as tmp:
+        for path in paths:
+            for n in views:
+                for wire in wires:
+                    tree = Path(tmp) / "t.yaml"
+                    tree.write_text(TREE.format(seed=seed, wire=wire, views=n, path=path))
+                    options = RunOptions(console=None, out_dir=Path(tmp) / f"{path}-{n}-{wire}")
+                    result = Runner(prepare(tree, options), options).run(backend_factory=probe)
+                    found = [
+                        json.loads(line)
+                        for line in (options.out_dir / "events.jsonl").read_text().splitlines()
+                        if '"detect.terminal"' in line
+                    ]
+                    if result.status != "SUCCESS" or not found:
+                        results[path][n].append(float("nan"))
+                        continue
+                    results[path][n].append(float(np.linalg.norm(np.array(found[-1]["tip_m"]) - truth[wire])))
+    return results
+
+
+def detector_figures(images: int, seed: int) -> dict:
+    from skills.learning.detector import load_detector
+    from skills.learning.detector_data import generate_dataset
+    from skills.learning.train_detector import evaluate_detector
+
+    held_out = generate_dataset(images, seed=seed, progress=False)
+    return evaluate_detector(load_detector(), held_out.images, held_out.labels)
+
+
+def classifier_figures(grasps: int, seed: int) -> dict:
+    from skills.learning.grasp_classifier import load_classifier
+    from skills.learning.train_grasp import collect_grasps, metrics_of_shipped, precision_recall_bad
+
+    samples = collect_grasps(grasps, seed, progress=False)
+    threshold = metrics_of_shipped()["threshold"]
+    return precision_recall_bad(load_classifier(), samples, threshold)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer wires, views and samples (a smoke run)")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    if args.quick:
+        wires, views, paths, images, grasps = ["W1"], [2, 10], ["parallel"], 60, 8
+    else:
+        wires, views, paths, images, grasps = ["W1", "W2", "W3", "W4"], [2, 4, 6, 8, 10, 15, 20], [
+            "parallel",
+            "orthogonal",
+        ], 600, 60
+    errors = position_errors(wires, views, paths, args.seed)
+    detector = detector_figures(images, seed=1000 + args.seed)  # scenes never trained on
+    classifier = classifier_figures(grasps, seed=1000 + args.seed)
+
+    print(f"terminal tip position error (mm), median over {len(wires)} wires ({', '.join(wires)}), seed {args.seed}")
+    print(f"{'views':>6}" + "".join(f"{path:>14}" for path in paths))
+    for n in views:
+        row = "".join(f"{1000 * statistics.median(errors[path][n]):>14.2f}" for path in paths)
+        print(f"{n:>6}{row}")
+    print("(thesis Fig. 2.9: about 10 mm after 10-15 views, the parallel path best)")
+    print(f"\ndetector on {detector['images']} held-out images ({detector['labels']} terminals, new scenes)")
+    print(f"  mAP@0.5 {detector['map50']:.3f}   (thesis: YOLO 0.854, LOOP_10 0.99; target >= 0.95)")
+    print(f"  angle error {detector['angle_error_deg']:.2f}° mean")
+    print(f"\ngrasp classifier on {classifier['samples']} held-out grasps ({classifier['bad']} bad)")
+    print(f"  bad-grasp precision {classifier['bad_grasp_precision']:.3f}, recall {classifier['bad_grasp_recall']:.3f}"
+          "   (target: precision 1.0, recall >= 0.9)")
+    ten = 10 if 10 in views else views[-1]
+    print(
+        json.dumps(
+            {
+                "position_error_mm_10_views": round(1000 * statistics.median(errors["parallel"][ten]), 2),
+                "detector_map50": round(detector["map50"], 4),
+                "angle_error_deg": round(detector["angle_error_deg"], 2),
+                "bad_grasp_precision": round(classifier["bad_grasp_precision"], 3),
+                "bad_grasp_recall": round(classifier["bad_grasp_recall"], 3),
+                "position_error_mm": {
+                    path: {str(n): round(1000 * statistics.median(v), 2) for n, v in errors[path].items()}
+                    for path in paths
+                },
+                "wires": wires,
+                "held_out_images": detector["images"],
+                "held_out_grasps": classifier["samples"],
+                "seed": args.seed,
+            }
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,67 @@
+"""The grasp classifier of thesis §2.5.3: an MLP from the 4×4 tactile frame to good/bad.
+
+Hidden layers of 16, 8 and 2 neurons (thesis §2.5.3), then two logits (bad, good). Trained
+on self-labelled simulated grasps: the label ĥ is whether the side camera sees the terminal
+inside the admissible region (:mod:`skills.learning.grasp_data`).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+WEIGHTS = Path(__file__).resolve().parent / "weights" / "grasp_classifier.pt"
+TAXEL_SCALE_N = 3.0  # inputs are taxel loads / 3 N: a 3 N grasp spreads to O(1) values
+
+
+class GraspClassifier(nn.Module):
+    """16 taxels -> 16 -> 8 -> 2 -> (bad, good) logits."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.layers = nn.Sequential(
+            nn.Linear(16, 16),
+            nn.ReLU(),
+            nn.Linear(16, 8),
+            nn.ReLU(),
+            nn.Linear(8, 2),
+            nn.ReLU(),
+            nn.Linear(2, 2),
+        )
+
+    def forward(self, taxels_n: torch.Tensor) -> torch.Tensor:
+        return self.layers(taxels_n / TAXEL_SCALE_N)
+
+
+def good_probability(model: GraspClassifier, taxels_n: np.ndarray) -> np.ndarray:
+    """P(good grasp) for (16,) or (N, 16) taxel frames."""
+    batch = np.atleast_2d(np.asarray(taxels_n, dtype=np.float32))
+    with torch.no_grad():
+        logits = model(torch.from_numpy(batch))
+        return torch.softmax(logits, dim=1)[:, 1].numpy()
+
+
+def save_classifier(model: GraspClassifier, path: Path, metrics: dict | None = None) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(model.state_dict(), path)
+    if metrics is not None:
+        path.with_suffix(".json").write_text(json.dumps(metrics, indent=2) + "\n")
+
+
+@functools.lru_cache(maxsize=4)
+def load_classifier(path: str | None = None) -> GraspClassifier:
+    """The classifier from ``path`` (default: the shipped weights), on CPU, in eval mode."""
+    source = Path(path) if path else WEIGHTS
+    if not source.exists():
+        raise FileNotFoundError(
+            f"no grasp-classifier weights at {source}: run `wiring-bt train grasp-classifier`"
+        )
+    model = GraspClassifier()
+    model.load_state_dict(torch.load(source, map_location="cpu", weights_only=True))
+    model.eval()
+    return model

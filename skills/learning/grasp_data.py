@@ -1,0 +1,97 @@
+"""Self-labelled grasps for the grasp classifier (thesis §2.5.3).
+
+Each sample is one grasp in a fresh simulated cell: the robot grasps a wire somewhere
+behind its terminal, sometimes too close to the tip and sometimes with the wire pitched
+in the pads' plane (what a bad grasp looks like), records the tactile frame once the
+fingers have closed, lifts the wire, shows it to the side camera, and labels the grasp
+with ĥ: whether the side camera measures the terminal inside the admissible region
+(:func:`skills.perception.side_view.admissible`). The label comes from the camera, not
+from what was intended, as the thesis' classifier was "self-trained over the outcomes" of
+the pose-correction module.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from wiring_bt.backend import BackendConfig
+from wiring_bt.drive import Driver
+from wiring_bt.faults import FaultPlan
+
+from ..grasp import grasp_target
+from ..perception.side_view import admissible, measure_in_gripper
+from ..perception.terminal_frame import NoTerminal
+
+# The admissible region the labels use: the working region of thesis §2.6 (m within ±20°,
+# d ≤ 50 mm) and a terminal protruding beyond the fingers (d ≥ 20 mm).
+MIN_DISTANCE_M, MAX_DISTANCE_M, MAX_ANGLE_RAD = 0.02, 0.05, math.radians(20.0)
+WIRES = ("W1", "W2", "W3", "W4")
+
+
+@dataclass(frozen=True)
+class GraspSample:
+    """One labelled grasp: taxels (16,) N, ĥ, and what was measured and intended."""
+
+    taxels_n: np.ndarray
+    good: bool
+    distance_m: float
+    angle_rad: float
+    wire: str
+    intended: str
+
+
+def _intent(rng: np.random.Generator) -> tuple[str, float, float]:
+    """(kind, distance from the tip m, tilt deg): mostly good grasps, some short, some tilted."""
+    roll = rng.random()
+    if roll < 0.5:
+        return "good", rng.uniform(0.030, 0.047), rng.uniform(-8.0, 8.0)
+    if roll < 0.75:
+        return "short", rng.uniform(0.006, 0.016), rng.uniform(-5.0, 5.0)
+    return "tilted", rng.uniform(0.032, 0.045), float(rng.choice([-1.0, 1.0]) * rng.uniform(28.0, 40.0))
+
+
+def collect_grasp(backend_factory: Callable[[BackendConfig], Any], seed: int) -> GraspSample:
+    """One grasp in a fresh world of seed ``seed``."""
+    rng = np.random.default_rng([seed, 0x6A5B])
+    backend = backend_factory(BackendConfig(kind="pybullet", scene="switchgear", seed=seed))
+    backend.start(FaultPlan())
+    try:
+        robot = Driver(backend)
+        wire = str(rng.choice(WIRES))
+        truth = {t["wire"]: t for t in backend.labelling_truth()}[wire]
+        kind, distance, tilt = _intent(rng)
+        axis = truth["tip"] - truth["root"]
+        pose = np.eye(4)
+        pose[:3, 0] = axis / np.linalg.norm(axis)
+        pose[:3, 3] = truth["tip"]
+        target = grasp_target(pose, distance)
+        target[1, 3] += rng.uniform(-0.0015, 0.0015)  # a little off-centre across the pads
+        above = target.copy()
+        above[2, 3] += 0.03
+        robot.teleport(robot.motion.kinematics.ik(above, backend.home_rad))
+        backend.command_gripper(0.02, 20.0)
+        robot.wait(0.3)
+        robot.follow(robot.motion.move_linear(target, speed_m_s=0.05))
+        if tilt:
+            backend.perturb_wire(wire, tilt_deg=tilt)
+        backend.command_gripper(0.0, 3.0)
+        robot.wait(0.6)
+        taxels = backend.tactile().taxels_n.copy()
+        robot.move_by([0.0, 0.0, 0.05], speed_m_s=0.1)
+        robot.move_to(backend.named_poses()["inspection"].matrix())
+        robot.wait(0.1)
+        frame = backend.capture("side")
+        try:
+            measured = measure_in_gripper(frame, robot.tcp())
+            good, _ = admissible(measured, MIN_DISTANCE_M, MAX_DISTANCE_M, MAX_ANGLE_RAD)
+            d, m = measured.distance_m, measured.angle_rad
+        except NoTerminal:
+            good, d, m = False, float("nan"), float("nan")  # nothing beyond the fingers
+        return GraspSample(taxels, bool(good), d, m, wire, kind)
+    finally:
+        backend.close()

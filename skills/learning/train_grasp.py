@@ -1,0 +1,144 @@
+"""``wiring-bt train grasp-classifier``: collect self-labelled simulated grasps, train the
+16-8-2 MLP of thesis §2.5.3, evaluate it on held-out grasps, save the weights.
+
+Deterministic for a seed: grasp k of a run is always the world of seed ``seed * 100000 + k``,
+and training fixes torch's seed, threads and algorithms.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from .grasp_classifier import WEIGHTS, GraspClassifier, good_probability, save_classifier
+from .grasp_data import GraspSample, collect_grasp
+
+HELD_OUT_SHARE = 0.25
+EPOCHS = 600
+CACHE_DIR = Path.home() / ".cache" / "wiring-bt"
+
+
+def _collect(seed: int) -> GraspSample:
+    from wiring_bt.registry import default_registry
+
+    return collect_grasp(default_registry().backend("pybullet"), seed)
+
+
+def collect_grasps(count: int, seed: int, workers: int = 2, progress: bool = True) -> list[GraspSample]:
+    """``count`` grasps, worlds ``seed * 100000 + k``, in ``workers`` processes."""
+    seeds = [seed * 100000 + k for k in range(count)]
+    if workers <= 1:
+        return [_collect(s) for s in tqdm(seeds, desc="grasps", disable=not progress)]
+    with multiprocessing.get_context("spawn").Pool(workers) as pool:
+        return list(tqdm(pool.imap(_collect, seeds), total=count, desc="grasps", disable=not progress))
+
+
+def precision_recall_bad(model: GraspClassifier, samples: list[GraspSample], threshold: float) -> dict[str, float]:
+    """Precision and recall of the *bad*-grasp class (the one that must be caught)."""
+    taxels = np.array([s.taxels_n for s in samples])
+    predicted_bad = good_probability(model, taxels) < threshold
+    actual_bad = np.array([not s.good for s in samples])
+    tp = int(np.sum(predicted_bad & actual_bad))
+    fp = int(np.sum(predicted_bad & ~actual_bad))
+    fn = int(np.sum(~predicted_bad & actual_bad))
+    return {
+        "bad_grasp_precision": tp / (tp + fp) if tp + fp else 1.0,
+        "bad_grasp_recall": tp / (tp + fn) if tp + fn else 1.0,
+        "samples": len(samples),
+        "bad": int(actual_bad.sum()),
+    }
+
+
+def fit(samples: list[GraspSample], seed: int, epochs: int = EPOCHS) -> tuple[GraspClassifier, list[float]]:
+    """Train the MLP (Adam, class-weighted cross-entropy); returns it and the loss curve."""
+    torch.manual_seed(seed)
+    torch.use_deterministic_algorithms(True)
+    x = torch.tensor(np.array([s.taxels_n for s in samples]), dtype=torch.float32)
+    y = torch.tensor([int(s.good) for s in samples])
+    counts = torch.bincount(y, minlength=2).clamp(min=1).float()
+    model = GraspClassifier()
+    optimiser = torch.optim.Adam(model.parameters(), lr=0.01, weight_decay=1e-4)
+    loss_fn = torch.nn.CrossEntropyLoss(weight=counts.sum() / (2 * counts))
+    losses = []
+    for _ in range(epochs):
+        optimiser.zero_grad()
+        loss = loss_fn(model(x), y)
+        loss.backward()
+        optimiser.step()
+        losses.append(loss.item())
+    model.eval()
+    return model, losses
+
+
+def train_grasp_classifier(
+    grasps: int = 240, seed: int = 0, epochs: int = EPOCHS, out: str = "", workers: int = 2
+) -> dict[str, Any]:
+    """Collect, train, evaluate, save. Returns the held-out figures.
+
+    The decision threshold is the highest P(good) of any bad grasp in the training set,
+    nudged up: a bad grasp must not pass (thesis §2.5.3: maximise precision on bad grasps).
+    """
+    torch.set_num_threads(1)
+    started = time.perf_counter()
+    cache = CACHE_DIR / f"grasps-{grasps}-s{seed}.npz"
+    samples = _load(cache) if cache.exists() else None
+    if samples is None:
+        samples = collect_grasps(grasps, seed, workers)
+        _save(cache, samples)
+    split = int(round(len(samples) * (1 - HELD_OUT_SHARE)))
+    train, held_out = samples[:split], samples[split:]
+    model, losses = fit(train, seed, epochs)
+    train_p = good_probability(model, np.array([s.taxels_n for s in train]))
+    bad_p = [p for p, s in zip(train_p, train, strict=True) if not s.good]
+    threshold = float(min(0.95, max(0.5, max(bad_p, default=0.0) + 0.02)))
+    figures = {
+        "grasps": grasps,
+        "seed": seed,
+        "threshold": round(threshold, 3),
+        "loss_first": round(losses[0], 4),
+        "loss_last": round(losses[-1], 4),
+        **{f"train_{k}": v for k, v in precision_recall_bad(model, train, threshold).items()},
+        **precision_recall_bad(model, held_out, threshold),
+        "seconds": round(time.perf_counter() - started, 1),
+    }
+    target = Path(out) if out else WEIGHTS
+    save_classifier(model, target, figures)
+    return figures
+
+
+def _save(path: Path, samples: list[GraspSample]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(
+        path,
+        taxels=np.array([s.taxels_n for s in samples]),
+        good=np.array([s.good for s in samples]),
+        distance=np.array([s.distance_m for s in samples]),
+        angle=np.array([s.angle_rad for s in samples]),
+        wire=np.array([s.wire for s in samples]),
+        intended=np.array([s.intended for s in samples]),
+    )
+
+
+def _load(path: Path) -> list[GraspSample] | None:
+    try:
+        data = np.load(path)
+        return [
+            GraspSample(t, bool(g), float(d), float(a), str(w), str(i))
+            for t, g, d, a, w, i in zip(
+                data["taxels"], data["good"], data["distance"], data["angle"], data["wire"], data["intended"],
+                strict=True,
+            )
+        ]
+    except (OSError, KeyError, ValueError):
+        return None
+
+
+def metrics_of_shipped() -> dict[str, Any]:
+    return json.loads(WEIGHTS.with_suffix(".json").read_text())

@@ -1,0 +1,99 @@
+"""Scenario tests of the wiring tree on the simulator: outcome and reason from summary.json,
+with faults injected (issue: detect, grasp with tactile verification and retry, correct)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from sim.backend import PyBulletBackend
+from tests.conftest import REPO, run_cli
+from wiring_bt.runner import RunOptions, Runner, prepare
+
+ONE_WIRE = """
+version: 1
+name: one_wire
+include: {switchgear}
+backend: {{kind: pybullet, scene: switchgear, seed: {seed}}}
+blackboard:
+  netlist: [{{wire: {wire}, terminal: X1.1}}]
+root:
+  for_each: {{items: "{{netlist}}", as: connection, report: connections, child: {{subtree: connect_wire}}}}
+"""
+
+
+def run_one_wire(tree_file, tmp_path, wire="W1", seed=0, inject=(), backend_class=PyBulletBackend):
+    path = tree_file(ONE_WIRE.format(switchgear=REPO / "trees" / "switchgear.yaml", wire=wire, seed=seed))
+    options = RunOptions(out_dir=tmp_path / "run", console=None, inject=list(inject))
+    result = Runner(prepare(path, options), options).run(backend_factory=backend_class)
+    return result, json.loads((tmp_path / "run" / "summary.json").read_text())
+
+
+def events(tmp_path) -> list[dict]:
+    return [json.loads(line) for line in (tmp_path / "run" / "events.jsonl").read_text().splitlines()]
+
+
+def test_a_clean_run_detects_grasps_and_corrects_every_wire(tmp_path) -> None:
+    result = run_cli("run", "trees/switchgear.yaml", "--out", str(tmp_path / "run"), "--quiet", timeout=900)
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert result.returncode == 0, summary.get("reason")
+    assert summary["status"] == "SUCCESS"
+    assert [(c["wire"], c["status"]) for c in summary["connections"]] == [
+        ("W1", "SUCCESS"), ("W2", "SUCCESS"), ("W3", "SUCCESS"),
+    ]
+    measured = [e for e in events(tmp_path) if e["event"] == "correct.measured"]
+    assert len(measured) == 3 and all(e["admissible"] for e in measured)
+
+
+def test_a_bad_grasp_is_caught_by_touch_and_retried(tree_file, tmp_path) -> None:
+    result, summary = run_one_wire(tree_file, tmp_path, inject=["bad_grasp:wire=W1,attempt=1"])
+    assert result.status == "SUCCESS", summary["reason"]
+    (connection,) = summary["connections"]
+    assert connection["status"] == "SUCCESS" and connection["attempts"] == 2
+    failures = [f for f in summary["failures"] if f["node"].endswith("verify_grasp")]
+    assert len(failures) == 1 and failures[0]["reason"].startswith("bad grasp: the tactile classifier gives P(good)")
+
+
+def test_detection_miss_succeeds_with_the_remaining_views(tree_file, tmp_path) -> None:
+    result, summary = run_one_wire(tree_file, tmp_path, inject=["detection_miss:views=4"])
+    assert result.status == "SUCCESS", summary["reason"]
+    detected = next(e for e in events(tmp_path) if e["event"] == "detect.terminal")
+    assert detected["views"] == 12 and detected["seen"] <= 8
+
+
+def test_detection_miss_of_every_view_fails_saying_how_many_saw_it(tree_file, tmp_path) -> None:
+    result, summary = run_one_wire(tree_file, tmp_path, inject=["detection_miss:views=40"])
+    assert result.status == "FAILURE"
+    assert "the terminal of W1 was seen in 0 of 12 views (at least 3 needed)" in summary["reason"]
+    assert summary["connections"][0]["attempts"] == 3
+
+
+def test_a_blacked_out_hand_camera_fails_naming_it(tree_file, tmp_path) -> None:
+    result, summary = run_one_wire(tree_file, tmp_path, inject=["camera_blackout:camera=hand"])
+    assert result.status == "FAILURE" and result.exit_code == 1
+    assert "the hand camera returned black frames (12 of 12 views)" in summary["reason"]
+
+
+def test_a_displaced_wire_is_found_and_grasped_where_it_really_lies(tree_file, tmp_path) -> None:
+    truth = {}
+
+    class Probe(PyBulletBackend):
+        def start(self, faults):
+            super().start(faults)
+            truth["nominal"] = self.named_poses()["W2.ferrule"].position_m
+            truth["tip"] = self.scene.wires["W2"].wire.tip_position()
+
+        def close(self):
+            truth["held"] = self.grasped_wire
+            super().close()
+
+    result, summary = run_one_wire(
+        tree_file, tmp_path, wire="W2", inject=["terminal_displaced:wire=W2,mm=15"], backend_class=Probe
+    )
+    assert result.status == "SUCCESS", summary["reason"]
+    detected = next(e for e in events(tmp_path) if e["event"] == "detect.terminal")
+    error = np.linalg.norm(np.array(detected["tip_m"]) - truth["tip"])
+    assert error < 0.006  # found where it really lies ...
+    assert np.linalg.norm(truth["tip"][:2] - truth["nominal"][:2]) > 0.008  # ... which is not where it should be

@@ -1,0 +1,80 @@
+"""The wiring skills' math and measurements: grasp targets, the side-camera measurement of a
+grasped wire, the TCP correction, the tactile classifier's training."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim.harness import World
+from skills.correct_pose import correction_about_y
+from skills.detect_terminal import view_path
+from skills.grasp import grasp_target
+from skills.learning.grasp_classifier import GraspClassifier, good_probability
+from skills.learning.grasp_data import GraspSample
+from skills.learning.train_grasp import fit, precision_recall_bad
+from skills.perception.side_view import admissible, measure_in_gripper
+
+
+def test_grasp_target_is_behind_the_tip_with_the_fingers_across_the_wire() -> None:
+    terminal = np.eye(4)
+    terminal[:3, :3] = np.diag([-1.0, -1.0, 1.0])  # terminal pointing at the robot (-x)
+    terminal[:3, 3] = [0.44, 0.0, 0.081]
+    target = grasp_target(terminal, 0.043)
+    np.testing.assert_allclose(target[:3, 3], [0.483, 0.0, 0.081], atol=1e-12)
+    np.testing.assert_allclose(target[:3, 2], [0, 0, -1], atol=1e-12)  # z down
+    np.testing.assert_allclose(target[:3, 0], [1, 0, 0], atol=1e-12)  # x towards the root
+    assert np.linalg.det(target[:3, :3]) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("tilt_deg", [-25.0, -5.0, 0.0, 12.0, 30.0])
+def test_the_correction_turns_the_terminal_onto_the_tcp_axis(tilt_deg: float) -> None:
+    m = math.radians(tilt_deg)
+    axis = np.array([-math.cos(m), 0.0, math.sin(m)])  # tilted by m about the TCP's y
+    corrected = correction_about_y(m)[:3, :3].T @ axis
+    np.testing.assert_allclose(corrected, [-1.0, 0.0, 0.0], atol=1e-12)
+
+
+def test_view_paths_are_parallel_or_orthogonal_to_the_table() -> None:
+    centre = np.array([0.44, 0.0, 0.08])
+    parallel = view_path(centre, 5, 0.2, 0.1, "parallel")
+    assert {round(p[2, 3], 9) for p in parallel} == {0.28}
+    assert parallel[-1][1, 3] - parallel[0][1, 3] == pytest.approx(0.1)
+    rising = view_path(centre, 5, 0.2, 0.1, "orthogonal")
+    assert [round(p[2, 3], 3) for p in rising] == [0.23, 0.255, 0.28, 0.305, 0.33]
+
+
+def test_the_side_camera_measures_a_grasped_wire() -> None:
+    world = World()
+    try:
+        world.pick("W1", lift_m=0.05)
+        world.move_to(world.backend.named_poses()["inspection"].matrix())
+        world.wait(0.2)
+        tcp = world.backend.tcp_pose()
+        measured = measure_in_gripper(world.backend.capture("side"), tcp)
+        tip_tcp = np.linalg.inv(tcp) @ np.append(world.wire("W1").tip_position(), 1.0)
+        truth = float(np.hypot(tip_tcp[0], tip_tcp[2]))
+        assert measured.distance_m == pytest.approx(truth, abs=0.003)
+        assert abs(math.degrees(measured.angle_rad)) < 5
+        ok, why = admissible(measured, 0.02, 0.05, math.radians(20))
+        assert ok, why
+    finally:
+        world.close()
+
+
+def test_the_classifier_learns_from_tiny_data() -> None:
+    rng = np.random.default_rng(0)
+    samples = []
+    for k in range(40):
+        good = k % 2 == 0
+        taxels = np.zeros(16)
+        taxels[[5, 6, 9, 10] if good else [0, 3, 12, 15]] = 0.8 + rng.uniform(0, 0.2, 4)
+        samples.append(GraspSample(taxels, good, 0.04, 0.0, "W1", "good" if good else "tilted"))
+    model, losses = fit(samples, seed=0, epochs=300)
+    assert losses[-1] < 0.5 * losses[0]
+    figures = precision_recall_bad(model, samples, 0.5)
+    assert figures["bad_grasp_precision"] == 1.0 and figures["bad_grasp_recall"] == 1.0
+    assert isinstance(model, GraspClassifier)
+    assert good_probability(model, samples[0].taxels_n)[0] > 0.5
