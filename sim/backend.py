@@ -586,9 +586,9 @@ class PyBulletBackend:
         tcp = self.tcp_pose()[:3, 3]
         if np.min(np.linalg.norm(wire.centreline() - tcp, axis=1)) > 0.03:
             return  # not closing on this wire
-        mode = faults[0].get("mode", "short")
-        # short: the fingers land on the ferrule, almost nothing protrudes; long: far back;
-        # tilted: the wire pitches about the grasp point, in the plane of the pads.
+        mode = faults[0].get("mode", "tilted")
+        # tilted (the default): the wire pitches about the grasp point, in the pads' plane;
+        # short: the fingers land on the ferrule, little protrudes; long: far back.
         if mode == "tilted":
             self.perturb_wire(wire_name, tilt_deg=BAD_GRASP_TILT_DEG)
         else:

@@ -65,3 +65,13 @@ def test_validate_reports_ok_per_file() -> None:
     result = run_cli("validate", "trees/demo.yaml")
     assert result.returncode == 0
     assert result.stdout.startswith("ok  trees/demo.yaml  (")
+
+
+def test_train_lists_models_and_rejects_bad_options(capsys) -> None:
+    assert main(["train"]) == 2
+    listing = capsys.readouterr().out
+    assert "  detector " in listing and "  grasp-classifier " in listing
+    assert main(["train", "detectr"]) == 2
+    assert "unknown model 'detectr' (did you mean 'detector'?)" in capsys.readouterr().err
+    assert main(["train", "grasp-classifier", "--grasps", "3"]) == 2
+    assert "--grasps: 3 is below the minimum 8" in capsys.readouterr().err

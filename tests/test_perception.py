@@ -8,6 +8,7 @@ anti-aliased fill spreads a shape by ≈ 0.7 px).
 
 from __future__ import annotations
 
+from dataclasses import astuple, dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -104,7 +105,7 @@ def test_pixel_ray_inverts_project() -> None:
     for _ in range(20):
         pose = random_pose(rng)
         points = points_in_front(rng, pose, 30)
-        uv, depth = project(K, pose, points)
+        uv, _ = project(K, pose, points)
         origins, directions = pixel_ray(K, pose, uv)
         np.testing.assert_allclose(np.linalg.norm(directions, axis=1), 1.0, atol=1e-12)
         np.testing.assert_allclose(origins, np.repeat(pose[None, :3, 3], 30, axis=0), atol=1e-12)
@@ -253,12 +254,26 @@ def test_terminal_pose_is_a_proper_rotation_with_x_to_the_tip_and_z_up() -> None
 IMAGE_PX = 128
 CENTRE_PX = np.array([64.0, 64.0])
 SIDE_PX = 96.0
-WIRE_WIDTH_PX = 8.0  # insulation, 1/12 of the side
-FERRULE_WIDTH_PX = 12.0  # 1/8 of the side
-FERRULE_LENGTH_PX = 18.0
-TIP_AHEAD_PX = 18.0  # the tip lies past the box centre (the box frames the terminal)
 TINNED = (190, 190, 184)  # sim/wire.py's tinned ferrule
 SUPERSAMPLING = 8
+
+
+@dataclass(frozen=True)
+class Look:
+    """How big a terminal appears in the detector's region, pixels."""
+
+    side_px: float = SIDE_PX
+    wire_width_px: float = 8.0  # insulation, 1/12 of the side
+    ferrule_width_px: float = 12.0  # 1/8 of the side
+    ferrule_length_px: float = 18.0
+    tip_ahead_px: float = 18.0  # the tip lies past the box centre (the box frames the terminal)
+    lateral_px: float = 5.0  # off the centre line, so the wire never enters through a corner
+
+    def scaled(self, factor: float) -> Look:
+        return Look(*(factor * value for value in astuple(self)))
+
+
+DEFAULT_LOOK = Look()
 
 
 def _hi_res(points: np.ndarray) -> np.ndarray:
@@ -266,7 +281,9 @@ def _hi_res(points: np.ndarray) -> np.ndarray:
     return np.round((np.asarray(points, float) + 0.5) * SUPERSAMPLING - 0.5).astype(np.int32)
 
 
-def render_wire(background: np.ndarray, polyline: np.ndarray, wire_rgb, ferrule_rgb=TINNED) -> np.ndarray:
+def render_wire(
+    background: np.ndarray, polyline, wire_rgb, ferrule_rgb=TINNED, look: Look = DEFAULT_LOOK
+) -> np.ndarray:
     """Draw a wire whose last polyline point is the tip; the ferrule lies along the last segment."""
     height, width = background.shape[:2]
     canvas = cv2.resize(
@@ -275,10 +292,11 @@ def render_wire(background: np.ndarray, polyline: np.ndarray, wire_rgb, ferrule_
     polyline = np.asarray(polyline, float)
     tip = polyline[-1]
     axis = (tip - polyline[-2]) / np.linalg.norm(tip - polyline[-2])
-    normal = np.array([-axis[1], axis[0]]) * FERRULE_WIDTH_PX / 2
-    ferrule_start = tip - axis * FERRULE_LENGTH_PX
+    normal = np.array([-axis[1], axis[0]]) * look.ferrule_width_px / 2
+    ferrule_start = tip - axis * look.ferrule_length_px
     body = np.vstack([polyline[:-1], ferrule_start])
-    cv2.polylines(canvas, [_hi_res(body)], False, wire_rgb, round(WIRE_WIDTH_PX * SUPERSAMPLING), cv2.LINE_8)
+    thickness = round(look.wire_width_px * SUPERSAMPLING)
+    cv2.polylines(canvas, [_hi_res(body)], False, wire_rgb, thickness, cv2.LINE_8)
     corners = [ferrule_start + normal, tip + normal, tip - normal, ferrule_start - normal]
     cv2.fillPoly(canvas, [_hi_res(corners)], ferrule_rgb, cv2.LINE_8)
     return cv2.resize(canvas, (width, height), interpolation=cv2.INTER_AREA)
@@ -304,20 +322,18 @@ def with_noise(image: np.ndarray, sigma: float, seed: int) -> np.ndarray:
     return np.clip(image + noise, 0, 255).astype(np.uint8)
 
 
-def straight_tip(angle_rad: float, lateral_px: float = 5.0) -> np.ndarray:
-    # Off the centre line by a few pixels, so the wire never enters exactly through a corner.
+def straight_tip(angle_rad: float, look: Look = DEFAULT_LOOK) -> np.ndarray:
     axis = np.array([np.cos(angle_rad), np.sin(angle_rad)])
-    return CENTRE_PX + TIP_AHEAD_PX * axis + lateral_px * np.array([-axis[1], axis[0]])
+    return CENTRE_PX + look.tip_ahead_px * axis + look.lateral_px * np.array([-axis[1], axis[0]])
 
 
-def entry_side_of(tip: np.ndarray, axis: np.ndarray) -> str:
+def entry_side_of(tip: np.ndarray, axis: np.ndarray, side_px: float = SIDE_PX) -> str:
     # Walk back from the tip along -axis to the box border: which side is hit first.
-    half = SIDE_PX / 2
     exits = {}
     for index, (low, high) in enumerate([("left", "right"), ("top", "bottom")]):
         step = -axis[index]
         if abs(step) > 1e-12:
-            border = CENTRE_PX[index] + (half if step > 0 else -half)
+            border = CENTRE_PX[index] + (side_px / 2 if step > 0 else -side_px / 2)
             exits[high if step > 0 else low] = (border - tip[index]) / step
     return min(exits, key=exits.get)
 
@@ -342,25 +358,47 @@ SCENES = {
 }
 
 
-@pytest.mark.parametrize("scene", list(SCENES))
-def test_straight_terminal_over_the_full_circle(scene: str) -> None:
-    background, wire_rgb, noise = SCENES[scene]
+def sweep_full_circle(background: np.ndarray, wire_rgb, noise: float, look: Look = DEFAULT_LOOK):
+    """Max angle error (°) and tip error (px) over a wire turned every 15°; checks H⊥'s side."""
     angle_errors, tip_errors = [], []
     for step in range(24):
         angle = np.radians(15.0 * step)
         axis = np.array([np.cos(angle), np.sin(angle)])
-        tip = straight_tip(angle)
-        image = with_noise(render_wire(background, [tip - 300 * axis, tip], wire_rgb), noise, seed=step)
-        frame = estimate_terminal_frame(image, CENTRE_PX, SIDE_PX)
+        tip = straight_tip(angle, look)
+        image = render_wire(background, [tip - 300 * axis, tip], wire_rgb, look=look)
+        frame = estimate_terminal_frame(with_noise(image, noise, seed=step), CENTRE_PX, look.side_px)
         angle_errors.append(angle_error_deg(frame.angle_rad, angle))
         tip_errors.append(float(np.linalg.norm(frame.tip_px - tip)))
-        assert frame.entry_side == entry_side_of(tip, axis), (scene, 15 * step)
-        np.testing.assert_allclose(
-            frame.line_direction, [np.cos(frame.angle_rad), np.sin(frame.angle_rad)], atol=1e-12
-        )
-    print(f"{scene}: max angle error {max(angle_errors):.2f}°, max tip error {max(tip_errors):.2f} px")
-    assert max(angle_errors) < 3.0, angle_errors
-    assert max(tip_errors) < 2.0, tip_errors
+        assert frame.entry_side == entry_side_of(tip, axis, look.side_px), 15 * step
+        direction = [np.cos(frame.angle_rad), np.sin(frame.angle_rad)]
+        np.testing.assert_allclose(frame.line_direction, direction, atol=1e-12)
+    return max(angle_errors), max(tip_errors)
+
+
+@pytest.mark.parametrize("scene", list(SCENES))
+def test_straight_terminal_over_the_full_circle(scene: str) -> None:
+    angle_error, tip_error = sweep_full_circle(*SCENES[scene])
+    print(f"{scene}: max angle error {angle_error:.2f}°, max tip error {tip_error:.2f} px")
+    assert angle_error < 3.0
+    assert tip_error < 2.0
+
+
+LOOKS = {
+    # The detector's box is 2.5 ferrule lengths (skills/learning/detector_data.py): from 12 to
+    # 80 px; a third of the default is a 32 px box with a 2.7 px wire.
+    "half size": DEFAULT_LOOK.scaled(0.5),
+    "a third": DEFAULT_LOOK.scaled(1 / 3),
+    "twice as wide": replace(DEFAULT_LOOK, wire_width_px=16.0, ferrule_width_px=22.0),
+}
+
+
+@pytest.mark.parametrize("look", list(LOOKS))
+@pytest.mark.parametrize("scene", ["red on sim table", "black on textured"])
+def test_region_size_and_wire_width(look: str, scene: str) -> None:
+    angle_error, tip_error = sweep_full_circle(*SCENES[scene], look=LOOKS[look])
+    print(f"{scene}, {look}: max angle error {angle_error:.2f}°, max tip error {tip_error:.2f} px")
+    assert angle_error < 3.0
+    assert tip_error < 2.0
 
 
 def test_a_ferrule_with_the_table_s_grey_level_is_found() -> None:
@@ -396,7 +434,7 @@ def render_bent(base_deg: float, kink_deg: float, terminal_px: float) -> tuple[n
     body_axis = np.array([np.cos(np.radians(base_deg)), np.sin(np.radians(base_deg))])
     terminal_rad = np.radians(base_deg + kink_deg)
     terminal_axis = np.array([np.cos(terminal_rad), np.sin(terminal_rad)])
-    tip = CENTRE_PX + TIP_AHEAD_PX * terminal_axis
+    tip = CENTRE_PX + DEFAULT_LOOK.tip_ahead_px * terminal_axis
     knee = tip - terminal_px * terminal_axis
     image = render_wire(uniform((128, 128, 128)), [knee - 300.0 * body_axis, knee, tip], (200, 30, 30))
     return image, tip, terminal_rad
@@ -452,7 +490,7 @@ def test_a_wire_inside_the_region_needs_the_entry_side() -> None:
 
 def test_a_region_past_the_image_edge_is_clipped() -> None:
     centre = np.array([100.0, 64.0])  # reaches u = 148 of a 128 px image
-    tip = centre + (18.0, 5.0)
+    tip = centre + np.array([18.0, 5.0])
     image = render_wire(uniform((128, 128, 128)), [tip - (300.0, 0.0), tip], (200, 30, 30))
     frame = estimate_terminal_frame(image, centre, SIDE_PX)
     assert frame.entry_side == "left"

@@ -48,7 +48,7 @@ FAULTS: Mapping[str, FaultDef] = MappingProxyType(
             FaultDef(
                 "bad_grasp",
                 "the grasp closes off the admissible region (terminal too short/long or tilted)",
-                (_WIRE, _ATTEMPT, FaultKey("mode", str, "how it is off", ("short", "long", "tilted"))),
+                (_WIRE, _ATTEMPT, FaultKey("mode", str, "how it is off (default tilted)", ("tilted", "short", "long"))),
             ),
             FaultDef(
                 "grasp_slip",

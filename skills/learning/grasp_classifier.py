@@ -20,17 +20,18 @@ TAXEL_SCALE_N = 3.0  # inputs are taxel loads / 3 N: a 3 N grasp spreads to O(1)
 
 
 class GraspClassifier(nn.Module):
-    """16 taxels -> 16 -> 8 -> 2 -> (bad, good) logits."""
+    """16 taxels -> 16 -> 8 -> 2 -> (bad, good) logits; tanh units (a 2-unit ReLU layer dies
+    easily on 200 samples)."""
 
     def __init__(self) -> None:
         super().__init__()
         self.layers = nn.Sequential(
             nn.Linear(16, 16),
-            nn.ReLU(),
+            nn.Tanh(),
             nn.Linear(16, 8),
-            nn.ReLU(),
+            nn.Tanh(),
             nn.Linear(8, 2),
-            nn.ReLU(),
+            nn.Tanh(),
             nn.Linear(2, 2),
         )
 

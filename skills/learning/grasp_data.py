@@ -51,7 +51,9 @@ def _intent(rng: np.random.Generator) -> tuple[str, float, float]:
     if roll < 0.5:
         return "good", rng.uniform(0.030, 0.047), rng.uniform(-8.0, 8.0)
     if roll < 0.75:
-        return "short", rng.uniform(0.006, 0.016), rng.uniform(-5.0, 5.0)
+        # The pads straddle the ferrule's root: some of the pad on copper. (Closer still, the
+        # pads sit on the ferrule alone and feel like a good grasp: bad_grasp avoids it.)
+        return "short", rng.uniform(0.010, 0.018), rng.uniform(-5.0, 5.0)
     return "tilted", rng.uniform(0.032, 0.045), float(rng.choice([-1.0, 1.0]) * rng.uniform(28.0, 40.0))
 
 

@@ -56,6 +56,17 @@ def precision_recall_bad(model: GraspClassifier, samples: list[GraspSample], thr
     }
 
 
+def recall_by_kind(model: GraspClassifier, samples: list[GraspSample], threshold: float) -> dict[str, float]:
+    """Of the bad grasps of each intended kind (short, tilted, ...), the share caught."""
+    out = {}
+    for kind in sorted({s.intended for s in samples}):
+        bad = [s for s in samples if s.intended == kind and not s.good]
+        if bad:
+            caught = good_probability(model, np.array([s.taxels_n for s in bad])) < threshold
+            out[kind] = round(float(caught.mean()), 3)
+    return out
+
+
 def fit(samples: list[GraspSample], seed: int, epochs: int = EPOCHS) -> tuple[GraspClassifier, list[float]]:
     """Train the MLP (Adam, class-weighted cross-entropy); returns it and the loss curve."""
     torch.manual_seed(seed)
@@ -82,8 +93,9 @@ def train_grasp_classifier(
 ) -> dict[str, Any]:
     """Collect, train, evaluate, save. Returns the held-out figures.
 
-    The decision threshold is the highest P(good) of any bad grasp in the training set,
-    nudged up: a bad grasp must not pass (thesis §2.5.3: maximise precision on bad grasps).
+    The decision threshold is set on the training grasps so that no good grasp is called
+    bad (precision 1.0 on bad grasps, thesis §2.5.3: the classifiers "reach precision equal
+    to 1"): just below the lowest P(good) of a good training grasp, and at most 0.5.
     """
     torch.set_num_threads(1)
     started = time.perf_counter()
@@ -96,8 +108,8 @@ def train_grasp_classifier(
     train, held_out = samples[:split], samples[split:]
     model, losses = fit(train, seed, epochs)
     train_p = good_probability(model, np.array([s.taxels_n for s in train]))
-    bad_p = [p for p, s in zip(train_p, train, strict=True) if not s.good]
-    threshold = float(min(0.95, max(0.5, max(bad_p, default=0.0) + 0.02)))
+    good_p = [p for p, s in zip(train_p, train, strict=True) if s.good]
+    threshold = float(min(0.5, max(0.01, min(good_p, default=0.5) * 0.9)))
     figures = {
         "grasps": grasps,
         "seed": seed,
@@ -106,6 +118,7 @@ def train_grasp_classifier(
         "loss_last": round(losses[-1], 4),
         **{f"train_{k}": v for k, v in precision_recall_bad(model, train, threshold).items()},
         **precision_recall_bad(model, held_out, threshold),
+        "held_out_recall_by_kind": recall_by_kind(model, held_out, threshold),
         "seconds": round(time.perf_counter() - started, 1),
     }
     target = Path(out) if out else WEIGHTS

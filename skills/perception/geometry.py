@@ -140,7 +140,8 @@ def closest_point_to_rays(origins: npt.ArrayLike, directions: npt.ArrayLike) -> 
     directions = _as_points("directions", directions, 3)
     if origins.shape != directions.shape:
         raise ValueError(
-            f"closest_point_to_rays: origins {origins.shape} and directions {directions.shape} differ in length"
+            f"closest_point_to_rays: origins {origins.shape} and directions {directions.shape} "
+            "differ in length"
         )
     count = len(origins)
     if count < 2:

@@ -6,9 +6,11 @@ y_w and the orientation θ_w of its axis:
 1. crop the region and threshold it adaptively into a mask of wire pixels;
 2. H⊥: the mid point of the region side the wire crosses;
 3. orthogonal regression → the line L; y_w = the wire pixel farthest along L from the
-   crossing, projected onto L, then placed at sub-pixel precision on the terminal's end edge;
+   crossing, projected onto L;
 4. once more (Fig. 2.10, row 2) on the mask pixels within a circle around that y_w, so that
-   a bent wire's far part does not tilt the terminal's line.
+   a bent wire's far part does not tilt the terminal's line;
+5. y_w slid along L onto the terminal's end edge, where the contrast falls to half
+   (sub-pixel; the mask's extent grows with the contrast, the half-level does not).
 
 The hand camera feeds y_w and the box centre y_c of several views to eq. 2.3 (τ) and eq. 2.5
 (:mod:`skills.perception.geometry`); the side camera lifts y_w and θ_w onto the grasp plane
@@ -24,11 +26,15 @@ both for the terminal's end, which is what y_w is:
   table (0.78, 0.72, 0.62) differs from it by 5 grey levels but by 28 in colour distance
   (sim/wire.py, sim/scene.py).
 * The local background is the per-channel median of the pixel's block, not the Gaussian
-  mean. The mean is pulled by the wire itself: measured on a red wire with a tinned ferrule
-  on the sim table's colour (96 px region), the insulation's strong contrast lifted the
-  local mean over the ferrule beside it and y_w landed 18 px short, at the insulation's
-  end; a ferrule wider than ≈ σ of the window also kept only its outline. The median
-  ignores any structure that covers less than half of the block.
+  mean. The mean is pulled by the wire itself: next to red insulation (≈ 200 levels of
+  colour distance) the tinned ferrule (≈ 28) sits below its local mean, and a ferrule wider
+  than ≈ σ of the window keeps only its outline. The median ignores any structure that
+  covers less than half of the block.
+
+Measured on tests/test_perception.py's "red on sim table" scene (96 px region): the largest
+component of ``cv2.adaptiveThreshold``'s mask (Gaussian, block 25 or 49, C 5 or 10) ends at
+the insulation, 18 px — the whole ferrule — short of the tip, on grey levels and on the
+colour distance alike; this module's y_w is 0.15 px off.
 
 Image coordinates are OpenCV's (u right, v down, the centre of ``image[v, u]`` at integer
 ``(u, v)``), in pixels of the full image, as in :mod:`skills.perception.geometry`.
@@ -48,16 +54,18 @@ __all__ = ["EntrySide", "NoTerminal", "TerminalFrame2D", "WireMask", "estimate_t
 EntrySide = Literal["left", "right", "top", "bottom"]
 
 # Block of the local background median, fraction of the region side (Fig. 2.10 step 2). The
-# median keeps the background while the wire covers under half the block: a straight wire
-# of width w at 45° covers ≈ 1.4 w / block of it, so 0.4 admits w up to ≈ 0.14 side — the
-# ferrule of a terminal the detector's box frames is ≈ 0.08–0.12 side wide. Smaller blocks
-# follow shading and texture more closely; the wire's width bounds them from below.
-BLOCK_FRACTION = 0.4
+# median keeps the background while the wire covers under half the block; a long straight
+# wire of width w at 45° covers ≈ 1.4 w / block of it, so 0.5 admits w up to ≈ 0.17 side
+# (tests/test_perception.py: 16 px insulation with a 22 px ferrule in a 96 px box). The
+# detector's box is 2.5 ferrule lengths (skills/learning/detector_data.py), so a ferrule is
+# 0.06–0.09 side wide, and TinyRenderer draws the sim's fatter, up to ≈ 0.14 side. Smaller
+# blocks follow shading and texture more closely; the wire's width bounds them from below.
+BLOCK_FRACTION = 0.5
 
 # Threshold on the colour distance, levels of the 0–255 scale: the larger of this floor
 # and the background's own spread, median + K_MAD · 1.4826 · MAD of the region's distances
 # (noise and texture; the wire is a minority of the pixels, so these robust statistics are
-# the background's). 5 MADs of white sensor noise is ≈ 5 σ, < 1 false pixel per region.
+# the background's). The floor keeps a noise-free render's anti-aliasing out of the mask.
 MIN_CONTRAST = 8.0
 K_MAD = 5.0
 
@@ -75,7 +83,11 @@ MIN_PIXELS_PER_SIDE_PX = 0.5
 # Width of the region's border ring searched for the wire's crossing, pixels.
 BORDER_RING_PX = 2
 
-# Sub-pixel end edge (step 3): the colour-distance profile along L is sampled every
+# Largest gap bridged between the largest mask component and another piece, pixels (the
+# insulation-to-ferrule junction, see wire_mask).
+JUNCTION_GAP_PX = 2
+
+# Sub-pixel end edge (step 5): the colour-distance profile along L is sampled every
 # PROFILE_STEP_PX, averaged over ±PROFILE_HALF_WIDTH_PX across L (narrower than any wire),
 # from PROFILE_INSIDE_PX behind the extreme mask pixel to PROFILE_OUTSIDE_PX beyond it; the
 # edge is where it falls to half the plateau inside the terminal (the half-level crossing of
@@ -111,8 +123,8 @@ class TerminalFrame2D:
         entry_px: (2,) H⊥'s origin: the mid point of the region side the wire crosses.
         entry_side: which side that is.
         inliers: number of mask pixels of the final fit.
-        residual_px: RMS orthogonal distance of those pixels to L — for a straight solid
-            wire of width w about w/√12, so it measures bending only beyond that.
+        residual_px: contrast-weighted RMS orthogonal distance of those pixels to L — for a
+            straight solid wire of width w about w/√12, so it measures bending beyond that.
     """
 
     tip_px: np.ndarray
@@ -228,10 +240,15 @@ def wire_mask(
     count, labels, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
     mask = np.zeros(binary.shape, np.uint8)
     if count > 1:
-        largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-        contours, _ = cv2.findContours(
-            (labels == largest).astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE
+        largest = (labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))).astype(np.uint8)
+        # Where dark insulation meets a light ferrule the blend can pass through the
+        # background's colour: a dip across the wire that the opening may cut. Pieces within
+        # JUNCTION_GAP_PX of the largest component belong to it.
+        reach = cv2.dilate(
+            largest, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * JUNCTION_GAP_PX + 1,) * 2)
         )
+        pieces = np.isin(labels, np.unique(labels[(reach > 0) & (labels > 0)])).astype(np.uint8)
+        contours, _ = cv2.findContours(pieces, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         cv2.drawContours(mask, contours, -1, 1, thickness=cv2.FILLED)
     return WireMask(
         mask=mask.astype(bool),
@@ -266,13 +283,18 @@ def _border_crossings(mask: np.ndarray) -> dict[EntrySide, np.ndarray]:
     return {side: np.column_stack([u[hit], v[hit]]).astype(float) for side, hit in near.items()}
 
 
-def _fit_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+def _fit_line(points: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     # Orthogonal regression (total least squares, Fig. 2.10 step 4): the line through the
-    # centroid along the principal axis minimises the summed squared perpendicular distances,
-    # and unlike y = m x + q it has no trouble with vertical wires.
-    centroid = points.mean(axis=0)
-    _, singular_values, vt = np.linalg.svd(points - centroid, full_matrices=False)
-    return centroid, vt[0], float(singular_values[-1] / np.sqrt(len(points)))
+    # weighted centroid along the principal axis minimises the weighted sum of squared
+    # perpendicular distances, and unlike y = m x + q it has no trouble with vertical wires.
+    # Contrast weights let anti-aliased edge pixels count for their coverage: on a 4 px wire
+    # that takes the worst angle error over the full circle from 2.8° to 0.4° (measured on
+    # the tests' half-size sweep, red on grey).
+    total = float(weights.sum())
+    centroid = (weights[:, None] * points).sum(axis=0) / total
+    centred = (points - centroid) * np.sqrt(weights)[:, None]
+    _, singular_values, vt = np.linalg.svd(centred, full_matrices=False)
+    return centroid, vt[0], float(singular_values[-1] / np.sqrt(total))
 
 
 def _farthest_along(points: np.ndarray, point: np.ndarray, direction: np.ndarray) -> np.ndarray:
@@ -296,12 +318,12 @@ def _end_edge(contrast: np.ndarray, threshold: float, tip: np.ndarray, direction
         borderValue=np.nan,
     )
     profile = values.mean(axis=1)
-    plateau = float(np.median(profile[along <= -PLATEAU_FROM_PX]))
-    if np.isnan(profile).any() or not plateau > threshold:
+    if np.isnan(profile).any():
         return tip
+    plateau = float(np.median(profile[along <= -PLATEAU_FROM_PX]))
     start = int(np.searchsorted(along, -PLATEAU_FROM_PX))
     drops = np.flatnonzero(profile[start:] < plateau / 2.0)
-    if len(drops) == 0:
+    if not plateau > threshold or len(drops) == 0 or drops[0] == 0:
         return tip
     last_high = start + int(drops[0]) - 1
     high, low = profile[last_high], profile[last_high + 1]
@@ -326,8 +348,11 @@ def estimate_terminal_frame(
     regression line L of all mask pixels, oriented from the crossing towards the mask's far
     end; y_w the farthest mask pixel along it, projected on L. With ``refine`` the fit and
     y_w are redone on the mask pixels within ``crop_radius_px`` of that y_w (Fig. 2.10 row
-    2), which follows the terminal rather than the whole bent wire. Finally y_w is moved
-    along L onto the end edge (half-contrast crossing, sub-pixel).
+    2), which follows the terminal rather than the whole bent wire (the first fit stands if
+    the circle holds too few pixels). Finally y_w is moved along L onto the end edge, where
+    the contrast falls to half (sub-pixel). The regression weights each pixel by its
+    contrast, saturating at the mask's median, so anti-aliased edge pixels count for their
+    coverage.
 
     Args:
         image_rgb: (H, W, 3) uint8 image.
@@ -362,6 +387,8 @@ def estimate_terminal_frame(
             f"{len(points)} wire pixels in the region, need {min_pixels} "
             f"(colour-distance threshold {wires.threshold:.1f})"
         )
+    contrast = wires.contrast[v, u]
+    weights = np.clip(contrast / float(np.median(contrast)), 0.0, 1.0)
 
     crossings = _border_crossings(wires.mask)
     if entry_side is None:
@@ -372,7 +399,7 @@ def estimate_terminal_frame(
     # The crossing itself, not H⊥, orients L: the tip is the mask's end away from it.
     crossing = crossings[entry_side].mean(axis=0) if len(crossings[entry_side]) else entry
 
-    point, direction, residual = _fit_line(points)
+    point, direction, residual = _fit_line(points, weights)
     extent = (points - point) @ direction
     near_end, far_end = point + direction * extent.min(), point + direction * extent.max()
     if np.linalg.norm(near_end - crossing) > np.linalg.norm(far_end - crossing):
@@ -382,9 +409,10 @@ def estimate_terminal_frame(
 
     if refine:
         radius = crop_radius_px if crop_radius_px is not None else CROP_RADIUS_FRACTION * side_px
-        carved = points[np.linalg.norm(points - tip, axis=1) <= radius]
+        inside = np.linalg.norm(points - tip, axis=1) <= radius
+        carved = points[inside]
         if len(carved) >= min_pixels:
-            point, direction, residual = _fit_line(carved)
+            point, direction, residual = _fit_line(carved, weights[inside])
             # The carved pixels lie behind the circle's centre (the first y_w): tipward is
             # from their centroid towards it.
             if np.dot(direction, tip - point) < 0.0:
