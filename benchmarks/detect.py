@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from wiring_bt.registry import default_registry
-from wiring_bt.runner import RunOptions, Runner, prepare
+from wiring_bt.runner import Runner, RunOptions, prepare
 
 TREE = """
 version: 1
@@ -98,10 +98,16 @@ def main() -> None:
     if args.quick:
         wires, views, paths, images, grasps = ["W1"], [2, 10], ["parallel"], 60, 8
     else:
-        wires, views, paths, images, grasps = ["W1", "W2", "W3", "W4"], [2, 4, 6, 8, 10, 15, 20], [
-            "parallel",
-            "orthogonal",
-        ], 600, 60
+        wires, views, paths, images, grasps = (
+            ["W1", "W2", "W3", "W4"],
+            [2, 4, 6, 8, 10, 15, 20],
+            [
+                "parallel",
+                "orthogonal",
+            ],
+            600,
+            60,
+        )
     errors = position_errors(wires, views, paths, args.seed)
     detector = detector_figures(images, seed=1000 + args.seed)  # scenes never trained on
     classifier = classifier_figures(grasps, seed=1000 + args.seed)
@@ -116,8 +122,10 @@ def main() -> None:
     print(f"  mAP@0.5 {detector['map50']:.3f}   (thesis: YOLO 0.854, LOOP_10 0.99; target >= 0.95)")
     print(f"  angle error {detector['angle_error_deg']:.2f}° mean")
     print(f"\ngrasp classifier on {classifier['samples']} held-out grasps ({classifier['bad']} bad)")
-    print(f"  bad-grasp precision {classifier['bad_grasp_precision']:.3f}, recall {classifier['bad_grasp_recall']:.3f}"
-          "   (target: precision 1.0, recall >= 0.9)")
+    print(
+        f"  bad-grasp precision {classifier['bad_grasp_precision']:.3f}, recall {classifier['bad_grasp_recall']:.3f}"
+        "   (target: precision 1.0, recall >= 0.9)"
+    )
     ten = 10 if 10 in views else views[-1]
     print(
         json.dumps(

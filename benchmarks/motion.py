@@ -112,9 +112,7 @@ def bench_ruckig(problems: list[tuple], limits: Limits) -> list[float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument(
-        "--quick", action="store_true", help="100 IK poses, 200 Ruckig problems (a smoke run)"
-    )
+    parser.add_argument("--quick", action="store_true", help="100 IK poses, 200 Ruckig problems (a smoke run)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random poses and problems")
     args = parser.parse_args()
     poses, problems_count, lines = (100, 200, 3) if args.quick else (1000, 1000, 10)
@@ -185,11 +183,7 @@ def main() -> None:
     ]
     for name, (median, p90), success, target in rows:
         print(f"{name:<46}{median:>12}{p90:>12}{success:>10}   {target}")
-    met = (
-        ik_median <= TARGET_IK_MEDIAN_US
-        and ik_rate >= TARGET_IK_SUCCESS
-        and ruckig_median <= TARGET_RUCKIG_MEDIAN_US
-    )
+    met = ik_median <= TARGET_IK_MEDIAN_US and ik_rate >= TARGET_IK_SUCCESS and ruckig_median <= TARGET_RUCKIG_MEDIAN_US
     print(f"targets {'met' if met else 'NOT met'}")
     print(json.dumps(figures))
 

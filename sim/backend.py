@@ -49,9 +49,10 @@ ACTIVE_WIRE_CHECK_S = 0.05
 # Joint servo (PyBullet POSITION_CONTROL gains), tuned so the measured joint velocity follows
 # a jerk-limited stop without ringing (tests/test_motion_skills.py).
 SERVO_POSITION_GAIN = 0.3
+SERVO_VELOCITY_GAIN = 1.0
 BAD_GRASP_SHIFT_M = 0.03  # bad_grasp short/long: the wire sits this far off along its axis
 BAD_GRASP_TILT_DEG = 30.0  # bad_grasp tilted: beyond the ±20° admissible (thesis §2.6)
-SERVO_VELOCITY_GAIN = 1.0
+RESTORE_AFTER_S = 0.3  # a wire released from a bad grasp lies back on its rack this soon
 
 
 @dataclass
@@ -140,9 +141,7 @@ class PyBulletBackend:
         self._hand_captures = 0
         robot = scene.robot
         self.robot = robot
-        p.changeDynamics(
-            robot.body, -1, activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=c
-        )
+        p.changeDynamics(robot.body, -1, activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=c)
         self._arm_target = robot.home_rad.copy()
         self._arm_previous = robot.home_rad.copy()
         self._arm_velocity = np.zeros(7)
@@ -153,12 +152,13 @@ class PyBulletBackend:
         self.wrist_joint = robot.links["panda_hand"]
         p.enableJointForceTorqueSensor(robot.body, self.wrist_joint, True, physicsClientId=c)
         self._hand_links = [
-            robot.links[n]
-            for n in ("panda_hand", "panda_leftfinger", "panda_rightfinger", "tactile_pad", "right_pad")
+            robot.links[n] for n in ("panda_hand", "panda_leftfinger", "panda_rightfinger", "tactile_pad", "right_pad")
         ]
         self.pad_link, self.right_pad_link = robot.links["tactile_pad"], robot.links["right_pad"]
         self.tactile_sensor = TactileSensor(TactileSpec(), self.rng)
         self._grasp: _GraspAid | None = None
+        self._restore_after_release: tuple | None = None
+        self._pending_restore: tuple | None = None
         self._stopped_since: float | None = None
         self._awake: set[str] = set()
         self._next_wake_check = 0.0
@@ -173,9 +173,7 @@ class PyBulletBackend:
     def _make_cameras(self) -> dict[str, MountedCamera]:
         cameras: dict[str, MountedCamera] = {}
         for name, cam in self.scene_config.get("cameras", {}).items():
-            spec = CameraSpec(
-                name=name, width_px=cam["width"], height_px=cam["height"], fov_y_deg=cam["fov_y"]
-            )
+            spec = CameraSpec(name=name, width_px=cam["width"], height_px=cam["height"], fov_y_deg=cam["fov_y"])
             if name == "hand":
                 link = self.robot.links["hand_camera"]
                 cameras[name] = MountedCamera.on_link(spec, self.robot.body, link, np.eye(4))
@@ -202,6 +200,12 @@ class PyBulletBackend:
             self._time_s += self.time_step_s
         self._arm_previous = goal.copy()
         self._update_grasp_aid()
+        if self._pending_restore is not None and self._time_s >= self._pending_restore[3]:
+            name, root, rest, _ = self._pending_restore
+            self._pending_restore = None
+            wire = self._wire(name)
+            wire.set_rest_shape(rest)
+            wire.place(root)
         for name in self._awake:
             self._wire(name).update_plasticity()
         if self.scene is not None and self.scene.rope is not None:
@@ -276,13 +280,14 @@ class PyBulletBackend:
             self._apply_bad_grasp()
         if opening and self._grasp is not None:
             self._release()
+        if opening and self._restore_after_release is not None:
+            name, root, rest = self._restore_after_release
+            self._restore_after_release = None
+            self._pending_restore = (name, root, rest, self._time_s + RESTORE_AFTER_S)
         self._drive_fingers()
 
     def gripper_state(self) -> GripperState:
-        q = [
-            p.getJointState(self.robot.body, j, physicsClientId=self.client)[0]
-            for j in self.robot.finger_joints
-        ]
+        q = [p.getJointState(self.robot.body, j, physicsClientId=self.client)[0] for j in self.robot.finger_joints]
         width = sum(q) - 2 * PAD_THICKNESS_M
         force = sum(c[9] for c in self._pad_contacts(self.pad_link))
         return GripperState(width, force, self._time_s)
@@ -291,9 +296,7 @@ class PyBulletBackend:
     def _pad_contacts(self, link: int) -> list[tuple]:
         return [
             contact
-            for contact in p.getContactPoints(
-                bodyA=self.robot.body, linkIndexA=link, physicsClientId=self.client
-            )
+            for contact in p.getContactPoints(bodyA=self.robot.body, linkIndexA=link, physicsClientId=self.client)
             if contact[2] != self.robot.body
         ]
 
@@ -324,8 +327,7 @@ class PyBulletBackend:
         held = {self._wire_by_body(c[2]) for c in left} & {self._wire_by_body(c[2]) for c in right}
         held.discard(None)
         speeds = [
-            abs(p.getJointState(self.robot.body, j, physicsClientId=self.client)[1])
-            for j in self.robot.finger_joints
+            abs(p.getJointState(self.robot.body, j, physicsClientId=self.client)[1]) for j in self.robot.finger_joints
         ]
         if not held or max(speeds) > 0.001:
             self._stopped_since = None
@@ -348,9 +350,7 @@ class PyBulletBackend:
         )
         # Constraint frames are relative to each link's centre of mass, not its URDF frame.
         if link >= 0:
-            link_state = p.getLinkState(
-                wire.body, link, computeForwardKinematics=True, physicsClientId=self.client
-            )
+            link_state = p.getLinkState(wire.body, link, computeForwardKinematics=True, physicsClientId=self.client)
             link_pos, link_orn = link_state[0], link_state[1]
         else:
             link_pos, link_orn = p.getBasePositionAndOrientation(wire.body, physicsClientId=self.client)
@@ -372,9 +372,7 @@ class PyBulletBackend:
             physicsClientId=self.client,
         )
         # No stronger than the friction of both pads could hold.
-        p.changeConstraint(
-            constraint, maxForce=2 * GRASP_FRICTION * self._finger_force, physicsClientId=self.client
-        )
+        p.changeConstraint(constraint, maxForce=2 * GRASP_FRICTION * self._finger_force, physicsClientId=self.client)
         self._grasp = _GraspAid(name, link, constraint, np.array(pad_in_link[0]), pad_in_link[1])
         attempt_slip = self.faults.active("grasp_slip", wire=name)
         if attempt_slip:
@@ -387,9 +385,7 @@ class PyBulletBackend:
         if aid is None or aid.slip_left_m <= 0:
             return
         speed = np.linalg.norm(
-            p.getLinkState(
-                self.robot.body, self.pad_link, computeLinkVelocity=True, physicsClientId=self.client
-            )[6]
+            p.getLinkState(self.robot.body, self.pad_link, computeLinkVelocity=True, physicsClientId=self.client)[6]
         )
         if speed < 0.01:
             return  # it slides while the arm carries it
@@ -530,17 +526,25 @@ class PyBulletBackend:
                 if self._hand_captures <= fault.get("views", 1) and wire in wires:
                     hidden.append(wires[wire].wire)
         for wire_model in hidden:  # the terminal is not visible in this view
-            p.changeVisualShape(wire_model.body, wire_model.ferrule_link, rgbaColor=[0, 0, 0, 0],
-                                physicsClientId=self.client)
+            p.changeVisualShape(
+                wire_model.body, wire_model.ferrule_link, rgbaColor=[0, 0, 0, 0], physicsClientId=self.client
+            )
         try:
             frame = self._cameras[camera].capture(
-                self.client, self._time_s, with_depth=with_depth, with_segmentation=with_segmentation,
+                self.client,
+                self._time_s,
+                with_depth=with_depth,
+                with_segmentation=with_segmentation,
                 light_direction=light,
             )
         finally:
             for wire_model in hidden:
-                p.changeVisualShape(wire_model.body, wire_model.ferrule_link,
-                                    rgbaColor=list(wire_model.spec.ferrule_rgba), physicsClientId=self.client)
+                p.changeVisualShape(
+                    wire_model.body,
+                    wire_model.ferrule_link,
+                    rgbaColor=list(wire_model.spec.ferrule_rgba),
+                    physicsClientId=self.client,
+                )
         for fault in self.faults.active("camera_blackout", wire=wire, attempt=attempt):
             if fault.get("camera", "hand") == camera:
                 return black_frame(frame)
@@ -587,6 +591,10 @@ class PyBulletBackend:
         if np.min(np.linalg.norm(wire.centreline() - tcp, axis=1)) > 0.03:
             return  # not closing on this wire
         mode = faults[0].get("mode", "tilted")
+        # Released, the wire lies back where it was: the fault is how the grasp closed, and a
+        # real wire caught askew springs back onto its rack (modelled, not simulated: the
+        # teleported wire would otherwise fall off the rack and end the retry's chance).
+        self._restore_after_release = (wire_name, wire.root_pose(), wire.rest.copy())
         # tilted (the default): the wire pitches about the grasp point, in the pads' plane;
         # short: the fingers land on the ferrule, little protrudes; long: far back.
         if mode == "tilted":
@@ -656,6 +664,4 @@ class PyBulletBackend:
 
     @property
     def home_rad(self) -> np.ndarray:
-        return (
-            self.robot.home_rad.copy() if self._started else np.array(self.scene_config["robot"]["home_rad"])
-        )
+        return self.robot.home_rad.copy() if self._started else np.array(self.scene_config["robot"]["home_rad"])

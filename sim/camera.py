@@ -72,9 +72,7 @@ class CameraSpec:
 
     def __post_init__(self) -> None:
         if self.width_px <= 0 or self.height_px <= 0:
-            raise ValueError(
-                f"camera '{self.name}': size must be positive, got {self.width_px}×{self.height_px} px"
-            )
+            raise ValueError(f"camera '{self.name}': size must be positive, got {self.width_px}×{self.height_px} px")
         if not 0.0 < self.fov_y_deg < 180.0:
             raise ValueError(f"camera '{self.name}': fov_y_deg must be in (0, 180), got {self.fov_y_deg}")
         if not 0.0 < self.near_m < self.far_m:
@@ -361,9 +359,7 @@ def _check_points(name: str, array: np.ndarray, columns: int) -> np.ndarray:
     return array
 
 
-def project(
-    K: np.ndarray, T_world_cam: np.ndarray, points_world: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def project(K: np.ndarray, T_world_cam: np.ndarray, points_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Project world points into the image with the pinhole model (thesis eq. 2.1).
 
     ``[u, v, 1]ᵀ ∝ K (R_camᵀ (p - t_cam))``: the same model the self-labelling uses to draw
@@ -510,9 +506,7 @@ class MountedCamera:
 
     def __post_init__(self) -> None:
         if (self.T_world_cam is None) == (self.mount is None):
-            raise ValueError(
-                f"camera '{self.spec.name}': give exactly one of T_world_cam (fixed) or mount (link)"
-            )
+            raise ValueError(f"camera '{self.spec.name}': give exactly one of T_world_cam (fixed) or mount (link)")
         if self.T_world_cam is not None:
             object.__setattr__(self, "T_world_cam", _frozen_pose("T_world_cam", self.T_world_cam))
 
@@ -522,9 +516,7 @@ class MountedCamera:
         return cls(spec, T_world_cam=T_world_cam)
 
     @classmethod
-    def on_link(
-        cls, spec: CameraSpec, body_id: int, link_index: int, T_link_cam: np.ndarray
-    ) -> MountedCamera:
+    def on_link(cls, spec: CameraSpec, body_id: int, link_index: int, T_link_cam: np.ndarray) -> MountedCamera:
         """A camera carried by a link (-1: the base), like the hand camera.
 
         Args:

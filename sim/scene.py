@@ -224,7 +224,9 @@ def _add_clutter(client: int, rng: np.random.Generator, scene: Scene, rack_top_z
         x, y = rng.uniform(0.30, 0.48), rng.uniform(-0.25, 0.25)
         body = _box(client, size, [x, y, size[2] / 2], (*rng.uniform(0, 1, 3), 1.0))
         p.resetBasePositionAndOrientation(
-            body, [x, y, size[2] / 2], p.getQuaternionFromEuler([0, 0, rng.uniform(0, math.pi)]),
+            body,
+            [x, y, size[2] / 2],
+            p.getQuaternionFromEuler([0, 0, rng.uniform(0, math.pi)]),
             physicsClientId=client,
         )
         scene.static_bodies[f"clutter{index}"] = body

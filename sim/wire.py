@@ -257,14 +257,10 @@ class Wire:
         self.ferrule_link = count - 1
         self.capsule_links = [-1, *range(1, 2 * (n - 1), 2)]
         base_inertia = _capsule_inertia(seg_mass, radius, length, spec.inertia_scale)
-        p.changeDynamics(
-            self.body, -1, mass=seg_mass, localInertiaDiagonal=base_inertia, physicsClientId=client
-        )
+        p.changeDynamics(self.body, -1, mass=seg_mass, localInertiaDiagonal=base_inertia, physicsClientId=client)
         for link, inertia in enumerate(inertias):
             # shared/notes: localInertiaDiagonal without mass= sets the mass to NaN.
-            p.changeDynamics(
-                self.body, link, mass=masses[link], localInertiaDiagonal=inertia, physicsClientId=client
-            )
+            p.changeDynamics(self.body, link, mass=masses[link], localInertiaDiagonal=inertia, physicsClientId=client)
         for link in [-1, *range(count)]:
             p.changeDynamics(
                 self.body,
@@ -333,9 +329,7 @@ class Wire:
     # where things are ----------------------------------------------------------------------
     def ferrule_pose(self) -> np.ndarray:
         """(4, 4) world pose of the ferrule: origin at its root end, x out of the tip."""
-        state = p.getLinkState(
-            self.body, self.ferrule_link, computeForwardKinematics=True, physicsClientId=self.client
-        )
+        state = p.getLinkState(self.body, self.ferrule_link, computeForwardKinematics=True, physicsClientId=self.client)
         return _pq_to_pose(state[4], state[5])
 
     def tip_position(self) -> np.ndarray:
@@ -353,9 +347,7 @@ class Wire:
         """(segments + 2, 3) world points from the root to the ferrule tip."""
         points = [self.root_pose()[:3, 3]]
         for link in self.capsule_links[1:]:
-            state = p.getLinkState(
-                self.body, link, computeForwardKinematics=True, physicsClientId=self.client
-            )
+            state = p.getLinkState(self.body, link, computeForwardKinematics=True, physicsClientId=self.client)
             points.append(np.array(state[4]))
         ferrule = self.ferrule_pose()
         points.append(ferrule[:3, 3])

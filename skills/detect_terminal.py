@@ -60,9 +60,9 @@ def view_path(centre: np.ndarray, views: int, height_m: float, length_m: float, 
         pose = np.eye(4)
         pose[:3, :3] = DOWN
         if path == "parallel":
-            pose[:3, 3] = centre + [0.0, s * length_m, height_m]
+            pose[:3, 3] = centre + np.array([0.0, s * length_m, height_m])
         else:
-            pose[:3, 3] = centre + [0.0, 0.0, height_m + s * length_m]
+            pose[:3, 3] = centre + np.array([0.0, 0.0, height_m + s * length_m])
         poses.append(pose)
     return poses
 
@@ -73,14 +73,26 @@ class DetectTerminal(Skill):
     NAME = "detect_terminal"
     PARAMS = (
         Param("wire", "str", REQUIRED, "the wire (W1, ...): where to look comes from its nominal pose"),
-        Param("views", "int", 12, "vantage points on the path (thesis: < 1 cm after 10-15)", minimum=2, maximum=40),
+        Param(
+            "views",
+            "int",
+            12,
+            "vantage points on the path (thesis: < 1 cm after 10-15)",
+            minimum=2,
+            maximum=40,
+        ),
         Param("attempt", "int", 1, "the retry's attempt; later attempts take more views", minimum=1),
         Param("extra_views_per_attempt", "int", 6, "views added per later attempt", minimum=0),
         Param("min_views", "int", 3, "fewest views that must see the terminal", minimum=2),
         Param("height_m", "float", 0.18, "camera height over the terminal", minimum=0.08, maximum=0.5),
         Param("path_m", "float", 0.12, "length of the camera path", minimum=0.01, maximum=0.4),
-        Param("path", "str", "parallel", "camera path: parallel to the table, or orthogonal (rising)",
-              choices=("parallel", "orthogonal")),
+        Param(
+            "path",
+            "str",
+            "parallel",
+            "camera path: parallel to the table, or orthogonal (rising)",
+            choices=("parallel", "orthogonal"),
+        ),
         Param("out", "key", "terminal_pose", "blackboard key written with the TerminalObservation", writes=True),
     )
 
@@ -96,9 +108,10 @@ class DetectTerminal(Skill):
         path: str,
         out: str,
     ) -> Iterator[None]:
+        from wiring_bt.motion.kinematics import Unreachable
+
         from .learning.detector import detect, load_detector
         from .perception.terminal_frame import NoTerminal, estimate_terminal_frame
-        from wiring_bt.motion.kinematics import Unreachable
 
         backend = self.backend
         if hasattr(backend, "set_task_context"):

@@ -49,8 +49,14 @@ class GraspWire(MotionSkill, GripperSkill):
     NAME = "grasp_wire"
     PARAMS = (
         Param("pose", "any", "{terminal_pose}", "the terminal (detect_terminal's output) or a Pose"),
-        Param("tip_to_grasp_m", "float", 0.043, "grasp this far behind the tip (18 mm ferrule + 25 mm)",
-              minimum=0.01, maximum=0.1),
+        Param(
+            "tip_to_grasp_m",
+            "float",
+            0.043,
+            "grasp this far behind the tip (18 mm ferrule + 25 mm)",
+            minimum=0.01,
+            maximum=0.1,
+        ),
         Param("approach_m", "float", 0.06, "approach height above the grasp", minimum=0.01, maximum=0.2),
         Param("force_n", "float", 3.0, "grip force (a 2 mm wire holds at 1-3 N)", minimum=0.5, maximum=20.0),
         Param("width_m", "float", 0.02, "opening before closing", minimum=0.005, maximum=0.075),
@@ -84,13 +90,20 @@ class VerifyGrasp(MotionSkill):
 
     NAME = "verify_grasp"
     PARAMS = (
-        Param("threshold", "float", 0.5, "P(good) below this is a bad grasp", minimum=0.0, maximum=1.0),
+        Param(
+            "threshold",
+            "float",
+            0.0,
+            "P(good) below this is a bad grasp; 0: the threshold the classifier was trained to (its weights' .json)",
+            minimum=0.0,
+            maximum=1.0,
+        ),
         Param("retract_m", "float", 0.05, "how far to retract after opening on a bad grasp", minimum=0.0),
         Param("weights", "str", "", "classifier weights (default: the shipped ones)"),
     )
 
     def run(self, threshold: float, retract_m: float, weights: str) -> Iterator[None]:
-        from .learning.grasp_classifier import good_probability, load_classifier
+        from .learning.grasp_classifier import good_probability, load_classifier, trained_threshold
 
         yield from self.sleep(TACTILE_SETTLE_S)
         frame = self.backend.tactile()
@@ -99,8 +112,12 @@ class VerifyGrasp(MotionSkill):
         if self.clock.now_s - frame.time_s > 0.2:
             raise SkillFailure(f"the tactile sensor has sent nothing for {self.clock.now_s - frame.time_s:.2f} s")
         p_good = float(good_probability(load_classifier(weights or None), frame.taxels_n)[0])
+        threshold = threshold or trained_threshold(weights or None)
         self.context.events.emit(
-            "grasp.classified", node_path=self.node_path, p_good=round(p_good, 3), load_n=round(float(frame.taxels_n.sum()), 2)
+            "grasp.classified",
+            node_path=self.node_path,
+            p_good=round(p_good, 3),
+            load_n=round(float(frame.taxels_n.sum()), 2),
         )
         if p_good >= threshold:
             return

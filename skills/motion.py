@@ -60,9 +60,7 @@ def _offset(target: np.ndarray, offset_m: Sequence[float]) -> np.ndarray:
 
 
 _OFFSET = Param("offset_m", "list", [0.0, 0.0, 0.0], "world-frame [dx, dy, dz] added to the target, m")
-_SPEED = Param(
-    "speed", "float", 1.0, "fraction of the default joint speed and acceleration", minimum=0.05, maximum=1.0
-)
+_SPEED = Param("speed", "float", 1.0, "fraction of the default joint speed and acceleration", minimum=0.05, maximum=1.0)
 
 
 class MoveHome(MotionSkill):
@@ -92,9 +90,7 @@ class MoveTo(MotionSkill):
         try:
             handle = self.motion.move_to_pose(target, speed=speed)
         except Unreachable as exc:
-            raise SkillFailure(
-                f"cannot reach {pose if isinstance(pose, str) else 'the pose'}: {exc.reason}"
-            ) from None
+            raise SkillFailure(f"cannot reach {pose if isinstance(pose, str) else 'the pose'}: {exc.reason}") from None
         yield from self.follow(handle)
 
 

@@ -22,19 +22,13 @@ EXPECTED = {
         "3:12: unknown subtree 'conect_wire' (did you mean 'connect_wire'?) (subtrees: connect_wire)"
     ],
     "recursion.yaml": ["12:15: subtree recursion: grasp -> regrasp -> grasp"],
-    "yaml_syntax.yaml": [
-        "6:16: YAML syntax error: while parsing a flow mapping expected ',' or '}', but got ':'"
-    ],
-    "python_tag.yaml": [
-        "5:9: YAML tag '!!python/object/apply:os.system' is not allowed: tree files are plain data"
-    ],
+    "yaml_syntax.yaml": ["6:16: YAML syntax error: while parsing a flow mapping expected ',' or '}', but got ':'"],
+    "python_tag.yaml": ["5:9: YAML tag '!!python/object/apply:os.system' is not allowed: tree files are plain data"],
     "missing_include.yaml": [
         "2:10: included file 'common/grasping.yaml' not found (looked for tests/trees/bad/common/grasping.yaml)",
         "4:12: unknown subtree 'grasp' (subtrees: none defined)",
     ],
-    "key_never_written.yaml": [
-        f"5:24: blackboard key 'terminal_pose' is read here but never written {WRITERS}"
-    ],
+    "key_never_written.yaml": [f"5:24: blackboard key 'terminal_pose' is read here but never written {WRITERS}"],
     "several_errors.yaml": [
         "3:1: unknown top-level key 'bakend' (did you mean 'backend'?) "
         "(allowed: version, name, description, backend, blackboard, root, subtrees, include)",

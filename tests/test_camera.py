@@ -76,9 +76,7 @@ def add_visual(client: int, shape: int, T_world: np.ndarray, **shape_kwargs) -> 
     )
 
 
-def points_at_pixels(
-    K: np.ndarray, T_world_cam: np.ndarray, uv: np.ndarray, depth_m: np.ndarray
-) -> np.ndarray:
+def points_at_pixels(K: np.ndarray, T_world_cam: np.ndarray, uv: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
     """World points seen at pixels uv, at the given depths along the optical axis."""
     origins, directions = pixel_ray(K, T_world_cam, uv)
     axial = directions @ T_world_cam[:3, 2]
@@ -263,9 +261,7 @@ def test_pixel_u_v_is_sampled_at_u_v(client, width, height, axis):
         edge_cam[axis] = (i + offset - K[axis, 2]) / K[axis, axis] * depth
         half = 1.0
         screen_cam = edge_cam + np.array([half if a == axis else 0.0 for a in range(2)] + [depth])
-        screen = add_visual(
-            client, p.GEOM_BOX, pose @ translation(tuple(screen_cam)), halfExtents=[half, half, 1e-4]
-        )
+        screen = add_visual(client, p.GEOM_BOX, pose @ translation(tuple(screen_cam)), halfExtents=[half, half, 1e-4])
         mask = render(client, spec, pose, 0.0, with_segmentation=True).segmentation
         p.removeBody(screen, physicsClientId=client)
         line = mask[height // 2, :] if axis == 0 else mask[:, width // 2]
@@ -371,9 +367,7 @@ def test_segmentation_names_bodies_and_links(client):
 
 
 def test_segmentation_of_a_urdf_robot_has_its_links(client):
-    robot = p.loadURDF(
-        str(Path(pybullet_data.getDataPath()) / "r2d2.urdf"), [0, 0, 0.5], physicsClientId=client
-    )
+    robot = p.loadURDF(str(Path(pybullet_data.getDataPath()) / "r2d2.urdf"), [0, 0, 0.5], physicsClientId=client)
     pose = look_at([1.2, -1.2, 1.2], [0, 0, 0.4])
     buffers = render_buffers(client, CameraSpec("c", 160, 120, 45.0), pose, with_segmentation=True)
     object_ids, link_indices = decode_segmentation(buffers.segmentation_raw)

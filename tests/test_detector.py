@@ -129,7 +129,7 @@ def _assert_on_ferrule(segmentation: np.ndarray, body_id: int, row: np.ndarray) 
     centre = np.array([cx, cy])
     close, _, _ = _ferrule_extent_px(body, centre, angle, 3.0)
     assert close > 0, f"no pixel of the wire within 3 px of the label centre {centre}"
-    count, behind, ahead = _ferrule_extent_px(body, centre, angle, side / 2)
+    _, behind, ahead = _ferrule_extent_px(body, centre, angle, side / 2)
     # The wire ends at the tip, half a ferrule ahead of the centre; behind it the insulation goes on.
     assert abs(ahead - length / 2) <= 2.5, (ahead, length)
     assert behind < -length / 2 + 1.0, (behind, length)

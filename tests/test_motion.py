@@ -219,9 +219,7 @@ def test_joint_move_outside_the_position_limits_is_unreachable(kin, limits):
     goal[3] = 0.2
     with pytest.raises(Unreachable) as caught:
         plan_joint(PANDA_HOME_RAD, goal, limits, position_limits=bounds)
-    assert (
-        caught.value.reason == "the goal takes joint 4 to 0.200 rad, outside its limits [-3.142, 0.000] rad"
-    )
+    assert caught.value.reason == "the goal takes joint 4 to 0.200 rad, outside its limits [-3.142, 0.000] rad"
     # Rushing at a limit 0.03 rad away: braking takes ≈ 0.05 rad, so it overshoots.
     start, goal = PANDA_HOME_RAD.copy(), PANDA_HOME_RAD.copy()
     start[3], goal[3] = -0.03, -0.05
@@ -312,8 +310,7 @@ def test_rotation_in_place_respects_the_angular_speed(kin):
     trajectory = plan_linear(kin, PANDA_HOME_RAD, target, max_angular_speed_rad_s=0.5)
     times, poses = tcp_path(kin, trajectory, 0.002)
     angular_speed = [
-        angle_between(a[:3, :3], b[:3, :3]) / dt
-        for a, b, dt in zip(poses[:-1], poses[1:], np.diff(times), strict=True)
+        angle_between(a[:3, :3], b[:3, :3]) / dt for a, b, dt in zip(poses[:-1], poses[1:], np.diff(times), strict=True)
     ]
     assert max(angular_speed) <= 0.5 * 1.001
     assert np.max(np.linalg.norm(poses[:, :3, 3] - target[:3, 3], axis=1)) < 1e-4

@@ -32,9 +32,7 @@ def test_pinocchio_and_pybullet_agree_on_the_tcp() -> None:
             for joint, angle in enumerate(q):
                 p.resetJointState(body, joint, angle, physicsClientId=client)
             for frame in ("tcp", "tactile_pad", "hand_camera", "flange"):
-                state = p.getLinkState(
-                    body, names[frame], computeForwardKinematics=True, physicsClientId=client
-                )
+                state = p.getLinkState(body, names[frame], computeForwardKinematics=True, physicsClientId=client)
                 expected = kinematics.frame_pose(q, frame)
                 np.testing.assert_allclose(state[4], expected[:3, 3], atol=1e-6)
                 rotation = np.array(p.getMatrixFromQuaternion(state[5])).reshape(3, 3)

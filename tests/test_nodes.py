@@ -27,9 +27,7 @@ class Recorder:
 def start(tree_file, registry, text: str, blackboard=None) -> tuple[WiringTree, RunContext]:
     spec = load_tree(tree_file(text), registry, backend_kind="scripted")
     tree = build_tree(spec, registry)
-    context = RunContext(
-        clock=Clock(0.01), events=Recorder(), backend=ScriptedBackend(BackendConfig(kind="scripted"))
-    )
+    context = RunContext(clock=Clock(0.01), events=Recorder(), backend=ScriptedBackend(BackendConfig(kind="scripted")))
     for key, value in {**spec.blackboard, **(blackboard or {})}.items():
         context.blackboard.set(key, value)
     tree.setup(context)

@@ -88,9 +88,7 @@ def test_project_and_pixel_ray_agree_with_the_simulated_camera() -> None:
         np.testing.assert_allclose(uv, sim_uv, rtol=1e-12, atol=1e-9, equal_nan=True)
         np.testing.assert_allclose(depth, sim_depth, rtol=0, atol=1e-12)
         pixels = rng.uniform(0.0, 640.0, (40, 2))
-        for mine, theirs in zip(
-            pixel_ray(K, pose, pixels), sim_camera.pixel_ray(K, pose, pixels), strict=True
-        ):
+        for mine, theirs in zip(pixel_ray(K, pose, pixels), sim_camera.pixel_ray(K, pose, pixels), strict=True):
             np.testing.assert_allclose(mine, theirs, rtol=0, atol=1e-12)
 
 
@@ -186,17 +184,12 @@ def test_closest_point_rejects_parallel_rays_and_single_rays() -> None:
     assert str(zero.value) == "closest_point_to_rays: zero direction for ray(s) [1]"
     with pytest.raises(ValueError) as mismatched:
         closest_point_to_rays(origins, along_z[:2])
-    assert (
-        str(mismatched.value)
-        == "closest_point_to_rays: origins (3, 3) and directions (2, 3) differ in length"
-    )
+    assert str(mismatched.value) == "closest_point_to_rays: origins (3, 3) and directions (2, 3) differ in length"
 
 
 def test_two_skew_lines_meet_at_their_common_perpendicular() -> None:
     # x axis, and a line along y through (0, 0, 1): closest point (0, 0, 0.5), 0.5 m from both.
-    point, residual = closest_point_to_rays(
-        [[5.0, 0.0, 0.0], [0.0, -3.0, 1.0]], [[2.0, 0.0, 0.0], [0.0, 1.0, 0.0]]
-    )
+    point, residual = closest_point_to_rays([[5.0, 0.0, 0.0], [0.0, -3.0, 1.0]], [[2.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
     np.testing.assert_allclose(point, [0.0, 0.0, 0.5], atol=1e-12)
     assert residual == pytest.approx(0.5, abs=1e-12)
 
@@ -286,9 +279,7 @@ def render_wire(
 ) -> np.ndarray:
     """Draw a wire whose last polyline point is the tip; the ferrule lies along the last segment."""
     height, width = background.shape[:2]
-    canvas = cv2.resize(
-        background, (width * SUPERSAMPLING, height * SUPERSAMPLING), interpolation=cv2.INTER_NEAREST
-    )
+    canvas = cv2.resize(background, (width * SUPERSAMPLING, height * SUPERSAMPLING), interpolation=cv2.INTER_NEAREST)
     polyline = np.asarray(polyline, float)
     tip = polyline[-1]
     axis = (tip - polyline[-2]) / np.linalg.norm(tip - polyline[-2])
@@ -415,9 +406,7 @@ def test_darker_and_brighter_wires_give_the_same_mask() -> None:
     # No polarity to choose: black and white insulation with black and white ferrules on grey.
     tip = straight_tip(np.radians(30.0))
     body = tip - 300.0 * np.array([np.cos(np.radians(30.0)), np.sin(np.radians(30.0))])
-    dark = wire_mask(
-        render_wire(uniform((128, 128, 128)), [body, tip], (20, 20, 20), (0, 0, 0)), CENTRE_PX, SIDE_PX
-    )
+    dark = wire_mask(render_wire(uniform((128, 128, 128)), [body, tip], (20, 20, 20), (0, 0, 0)), CENTRE_PX, SIDE_PX)
     bright = wire_mask(
         render_wire(uniform((128, 128, 128)), [body, tip], (235, 235, 235), (255, 255, 255)),
         CENTRE_PX,

@@ -103,9 +103,7 @@ def test_an_exception_leaves_a_complete_record_and_a_safe_robot(tree_file, regis
 
 def test_faults_reach_the_backend_and_the_summary(tree_file, registry, tmp_path) -> None:
     path = tree_file("version: 1\nroot: {scripted: {running: 1}}\n")
-    result = run_in_process(
-        path, registry, tmp_path, backend="scripted", inject=["bad_grasp:wire=W1,attempt=1"]
-    )
+    result = run_in_process(path, registry, tmp_path, backend="scripted", inject=["bad_grasp:wire=W1,attempt=1"])
     assert result.summary["faults"] == [{"name": "bad_grasp", "wire": "W1", "attempt": 1}]
     plan = ScriptedBackend.instances[-1].faults
     assert [f.name for f in plan.active("bad_grasp", wire="W1", attempt=1)] == ["bad_grasp"]
@@ -146,9 +144,7 @@ def test_bad_flags_exit_2_without_a_traceback(args, message, tmp_path) -> None:
 
 
 def test_a_bundled_tree_is_found_by_name(tmp_path) -> None:
-    result = run_cli(
-        "run", "demo", "--backend", "none", "--quiet", "--out", str(tmp_path / "r"), cwd=tmp_path
-    )
+    result = run_cli("run", "demo", "--backend", "none", "--quiet", "--out", str(tmp_path / "r"), cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     assert result.stdout.startswith("SUCCESS  demo")
     missing = run_cli("run", "nosuchtree", cwd=tmp_path)
@@ -158,15 +154,10 @@ def test_a_bundled_tree_is_found_by_name(tmp_path) -> None:
 
 def test_runs_are_deterministic(tmp_path) -> None:
     def stripped(run_dir: Path) -> list[dict]:
-        return [
-            {k: v for k, v in e.items() if k not in ("wall_time_s", "run_dir")} for e in events_of(run_dir)
-        ]
+        return [{k: v for k, v in e.items() if k not in ("wall_time_s", "run_dir")} for e in events_of(run_dir)]
 
     for name in ("a", "b"):
-        assert (
-            run_cli("run", "trees/demo.yaml", "--backend", "none", "--out", str(tmp_path / name)).returncode
-            == 0
-        )
+        assert run_cli("run", "trees/demo.yaml", "--backend", "none", "--out", str(tmp_path / name)).returncode == 0
     assert stripped(tmp_path / "a") == stripped(tmp_path / "b")
     assert (tmp_path / "a" / "snapshots.txt").read_text() == (tmp_path / "b" / "snapshots.txt").read_text()
 

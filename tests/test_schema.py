@@ -47,9 +47,7 @@ def test_the_schema_accepts_references_and_shorthands(validator) -> None:
     document = {
         "version": 1,
         "blackboard": {"t": 1.0},
-        "root": {
-            "sequence": {"children": [{"wait": {"seconds": "{t}"}}, {"subtree": "x"}, {"succeed": None}]}
-        },
+        "root": {"sequence": {"children": [{"wait": {"seconds": "{t}"}}, {"subtree": "x"}, {"succeed": None}]}},
         "subtrees": {"x": {"fallback": {"children": [{"fail": {}}]}}},
     }
     assert list(validator.iter_errors(document)) == []

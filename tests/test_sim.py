@@ -182,11 +182,7 @@ def test_cli_runs_the_pick_demo(tmp_path) -> None:
     result = run_cli("run", "trees/pick_wire_demo.yaml", "--out", str(tmp_path / "r"), "--quiet", timeout=300)
     assert result.returncode == 0, result.stderr
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
-    assert (
-        summary["status"] == "SUCCESS"
-        and summary["backend"] == "pybullet"
-        and summary["scene"] == "switchgear"
-    )
+    assert summary["status"] == "SUCCESS" and summary["backend"] == "pybullet" and summary["scene"] == "switchgear"
     assert "pybullet build time" not in result.stderr
 
 
@@ -244,9 +240,7 @@ def test_the_simulated_pad_sees_a_press_symmetric_and_a_shear_asymmetric(world) 
         for _ in range(int(seconds / backend.time_step_s)):
             world_force = pad[:3, :3] @ force_pad
             centre = p.getBasePositionAndOrientation(block, physicsClientId=client)[0]
-            p.applyExternalForce(
-                block, -1, world_force.tolist(), centre, p.WORLD_FRAME, physicsClientId=client
-            )
+            p.applyExternalForce(block, -1, world_force.tolist(), centre, p.WORLD_FRAME, physicsClientId=client)
             p.stepSimulation(physicsClientId=client)
         backend._time_s += seconds
         return backend.tactile_sensor.measure(backend.pad_contacts()) - backend.tactile_sensor.offsets
@@ -319,9 +313,7 @@ def test_terminal_displaced_and_hole_misaligned_move_the_truth_not_the_nominal(w
     plain = world(seed=3)
     moved = world(seed=3, inject=["terminal_displaced:wire=W2,mm=20", "hole_misaligned:terminal=X1.3,mm=3"])
     for name in ("W1", "W2"):
-        assert np.allclose(
-            plain.backend.named_poses()[name].position_m, moved.backend.named_poses()[name].position_m
-        )
+        assert np.allclose(plain.backend.named_poses()[name].position_m, moved.backend.named_poses()[name].position_m)
     shift = np.linalg.norm(moved.wire("W2").root_pose()[:3, 3] - plain.wire("W2").root_pose()[:3, 3])
     assert 0.005 < shift < 0.025
     assert np.linalg.norm(moved.wire("W1").root_pose()[:3, 3] - plain.wire("W1").root_pose()[:3, 3]) < 1e-3

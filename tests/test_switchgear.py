@@ -6,11 +6,10 @@ from __future__ import annotations
 import json
 
 import numpy as np
-import pytest
 
 from sim.backend import PyBulletBackend
 from tests.conftest import REPO, run_cli
-from wiring_bt.runner import RunOptions, Runner, prepare
+from wiring_bt.runner import Runner, RunOptions, prepare
 
 ONE_WIRE = """
 version: 1
@@ -41,7 +40,9 @@ def test_a_clean_run_detects_grasps_and_corrects_every_wire(tmp_path) -> None:
     assert result.returncode == 0, summary.get("reason")
     assert summary["status"] == "SUCCESS"
     assert [(c["wire"], c["status"]) for c in summary["connections"]] == [
-        ("W1", "SUCCESS"), ("W2", "SUCCESS"), ("W3", "SUCCESS"),
+        ("W1", "SUCCESS"),
+        ("W2", "SUCCESS"),
+        ("W3", "SUCCESS"),
     ]
     measured = [e for e in events(tmp_path) if e["event"] == "correct.measured"]
     assert len(measured) == 3 and all(e["admissible"] for e in measured)
@@ -60,20 +61,23 @@ def test_detection_miss_succeeds_with_the_remaining_views(tree_file, tmp_path) -
     result, summary = run_one_wire(tree_file, tmp_path, inject=["detection_miss:views=4"])
     assert result.status == "SUCCESS", summary["reason"]
     detected = next(e for e in events(tmp_path) if e["event"] == "detect.terminal")
-    assert detected["views"] == 12 and detected["seen"] <= 8
+    # The terminal was hidden in the first 4 views (the detector may still fire on the bare
+    # wire end in one or two of them); the rest sufficed.
+    assert detected["views"] == 12 and detected["seen"] < 12
+    assert summary["connections"][0]["attempts"] == 1
 
 
 def test_detection_miss_of_every_view_fails_saying_how_many_saw_it(tree_file, tmp_path) -> None:
     result, summary = run_one_wire(tree_file, tmp_path, inject=["detection_miss:views=40"])
     assert result.status == "FAILURE"
-    assert "the terminal of W1 was seen in 0 of 12 views (at least 3 needed)" in summary["reason"]
+    assert "the terminal of W1 was seen in 0 of 24 views (at least 3 needed)" in summary["reason"]
     assert summary["connections"][0]["attempts"] == 3
 
 
 def test_a_blacked_out_hand_camera_fails_naming_it(tree_file, tmp_path) -> None:
     result, summary = run_one_wire(tree_file, tmp_path, inject=["camera_blackout:camera=hand"])
     assert result.status == "FAILURE" and result.exit_code == 1
-    assert "the hand camera returned black frames (12 of 12 views)" in summary["reason"]
+    assert "the hand camera returned black frames (24 of 24 views)" in summary["reason"]
 
 
 def test_a_displaced_wire_is_found_and_grasped_where_it_really_lies(tree_file, tmp_path) -> None:

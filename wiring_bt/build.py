@@ -121,7 +121,5 @@ def _build(
     children = [_build(child, spec, registry, info, path, child_names, subtree) for child in node.children]
     behaviour = node_type.factory(name, node.params, children)
     behaviour.node_path = path
-    info[behaviour.id] = NodeInfo(
-        path=path, type=node_type.name, kind=node_type.kind, loc=node.loc, subtree=subtree
-    )
+    info[behaviour.id] = NodeInfo(path=path, type=node_type.name, kind=node_type.kind, loc=node.loc, subtree=subtree)
     return behaviour

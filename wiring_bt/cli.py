@@ -73,12 +73,8 @@ def _parser() -> argparse.ArgumentParser:
         metavar="FAULT[:k=v,...]",
         help="inject a fault (repeatable), e.g. bad_grasp:wire=W1,attempt=1",
     )
-    run.add_argument(
-        "--max-time", type=float, metavar="SECONDS", help="fail once this much robot time has passed"
-    )
-    run.add_argument(
-        "--out", type=Path, metavar="DIR", help="run directory (default: logs/<UTC time>-<tree>-s<seed>)"
-    )
+    run.add_argument("--max-time", type=float, metavar="SECONDS", help="fail once this much robot time has passed")
+    run.add_argument("--out", type=Path, metavar="DIR", help="run directory (default: logs/<UTC time>-<tree>-s<seed>)")
     run.add_argument("--quiet", action="store_true", help="print only the final line")
 
     validate = sub.add_parser("validate", help="check tree files before anything moves")
@@ -87,9 +83,7 @@ def _parser() -> argparse.ArgumentParser:
 
     show = sub.add_parser("show", help="draw a tree")
     show.add_argument("tree", metavar="TREE")
-    show.add_argument(
-        "--format", choices=FORMATS, default="unicode", help="picture format (default: unicode)"
-    )
+    show.add_argument("--format", choices=FORMATS, default="unicode", help="picture format (default: unicode)")
     show.add_argument(
         "-o", "--output", type=Path, metavar="FILE", help="write here (svg/png default: TREE-NAME.FORMAT)"
     )

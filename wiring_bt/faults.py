@@ -48,7 +48,11 @@ FAULTS: Mapping[str, FaultDef] = MappingProxyType(
             FaultDef(
                 "bad_grasp",
                 "the grasp closes off the admissible region (terminal too short/long or tilted)",
-                (_WIRE, _ATTEMPT, FaultKey("mode", str, "how it is off (default tilted)", ("tilted", "short", "long"))),
+                (
+                    _WIRE,
+                    _ATTEMPT,
+                    FaultKey("mode", str, "how it is off (default tilted)", ("tilted", "short", "long")),
+                ),
             ),
             FaultDef(
                 "grasp_slip",
@@ -162,9 +166,7 @@ def _convert(fault: FaultDef, key: FaultKey, text: str, spec: str) -> Any:
             word = "an integer" if key.type is int else "a number"
             raise UserError(f"{where}: expected {word}, got {text!r}") from None
     if key.choices is not None and value not in key.choices:
-        raise UserError(
-            f"{where}: {text!r} is not one of {', '.join(key.choices)}{did_you_mean(text, key.choices)}"
-        )
+        raise UserError(f"{where}: {text!r} is not one of {', '.join(key.choices)}{did_you_mean(text, key.choices)}")
     if key.minimum is not None and value < key.minimum:
         raise UserError(f"{where}: {value} is below the minimum {key.minimum:g}")
     return value

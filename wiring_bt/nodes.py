@@ -356,7 +356,12 @@ class ForEach(py_trees.decorators.Decorator):
     """Run the child once per item, the item under ``as_key``; stop at the first failure."""
 
     def __init__(
-        self, name: str, child: py_trees.behaviour.Behaviour, items: Any, as_key: str, report: str | None = None
+        self,
+        name: str,
+        child: py_trees.behaviour.Behaviour,
+        items: Any,
+        as_key: str,
+        report: str | None = None,
     ):
         super().__init__(name=name, child=child)
         self.items_param = items
@@ -540,9 +545,7 @@ def register_builtins(registry: Registry) -> None:
             lambda n, p, c: Retry(n, c, p["attempts"], p.get("as")),
             [
                 Param("attempts", "int", REQUIRED, "tries in all", minimum=1, remappable=False),
-                Param(
-                    "as", "key", UNSET, "blackboard key holding the current attempt (1-based)", writes=True
-                ),
+                Param("as", "key", UNSET, "blackboard key holding the current attempt (1-based)", writes=True),
             ],
         )
     )

@@ -126,9 +126,7 @@ class EventLog:
                     "sim_time_s": round(self.clock.now_s, 6),
                 }
             )
-        getattr(self._log, level if level in ("debug", "info", "warning", "error") else "info")(
-            event, **fields
-        )
+        getattr(self._log, level if level in ("debug", "info", "warning", "error") else "info")(event, **fields)
 
     def close(self) -> None:
         self._file.close()

@@ -212,9 +212,7 @@ class Registry:
         for name in (node_type.name, *aliases):
             if name in self._nodes or name in self._aliases:
                 taken = self.get(name)
-                raise PluginError(
-                    f"node type '{name}' registered twice (by {taken.origin} and {node_type.origin})"
-                )
+                raise PluginError(f"node type '{name}' registered twice (by {taken.origin} and {node_type.origin})")
         self._nodes[node_type.name] = node_type
         for alias in aliases:
             self._aliases[alias] = node_type.name

@@ -102,9 +102,7 @@ def prepare(tree_path: str | Path, options: RunOptions, registry: Registry | Non
     for fault in plan.faults:
         if fault.name not in supported:
             can = ", ".join(sorted(supported)) or "none"
-            raise UserError(
-                f"--inject {fault}: backend '{kind}' cannot apply fault '{fault.name}' (it applies: {can})"
-            )
+            raise UserError(f"--inject {fault}: backend '{kind}' cannot apply fault '{fault.name}' (it applies: {can})")
     config = BackendConfig(
         kind=kind,
         scene=options.scene if options.scene is not None else spec.backend.get("scene"),

@@ -165,9 +165,7 @@ class _Parser:
             if isinstance(value, LocDict) and len(value) > 1:
                 keys = ", ".join(f"'{k}'" for k in value)
                 hint = " (put 'name:' inside the node's params)" if "name" in value else ""
-                self.problem(
-                    value.loc, f"a node is a one-key mapping {{type: params}}, found keys {keys}{hint}"
-                )
+                self.problem(value.loc, f"a node is a one-key mapping {{type: params}}, found keys {keys}{hint}")
             elif isinstance(value, str) and value in self.registry:
                 self.problem(loc, f"a node is a one-key mapping: write '{value}: {{}}'")
             else:
@@ -269,9 +267,7 @@ def _short(value: Any) -> str:
     return f"{type(value).__name__} {value!r}"
 
 
-def load_tree(
-    path: str | Path, registry: Registry | None = None, backend_kind: str | None = None
-) -> TreeSpec:
+def load_tree(path: str | Path, registry: Registry | None = None, backend_kind: str | None = None) -> TreeSpec:
     """Read and validate a tree file and everything it includes.
 
     Args:
@@ -380,9 +376,7 @@ def _check_backend(parser: _Parser, doc: LocDict, registry: Registry, override: 
     raw = doc.get("backend")
     if raw is not None:
         if not isinstance(raw, LocDict):
-            parser.problem(
-                doc.value_locs["backend"], "'backend' is a mapping: {kind: ..., scene: ..., seed: ...}"
-            )
+            parser.problem(doc.value_locs["backend"], "'backend' is a mapping: {kind: ..., scene: ..., seed: ...}")
         else:
             for key, value in raw.items():
                 loc = raw.value_locs[key]
@@ -399,9 +393,7 @@ def _check_backend(parser: _Parser, doc: LocDict, registry: Registry, override: 
                 elif key == "period_s" and (
                     not isinstance(value, int | float) or isinstance(value, bool) or not 1e-4 <= value <= 1.0
                 ):
-                    parser.problem(
-                        loc, f"backend.period_s: expected seconds in [0.0001, 1], got {_short(value)}"
-                    )
+                    parser.problem(loc, f"backend.period_s: expected seconds in [0.0001, 1], got {_short(value)}")
                 else:
                     backend[key] = value
             kind = backend.get("kind")
@@ -469,11 +461,7 @@ def _check_blackboard(parser: _Parser, spec: TreeSpec) -> None:
             value = node.params.get(param.name)
             read = [path.split(".")[0] for path in references(value)]
             # `check: {exists: ...}` may name a key that nobody writes (DESIGN §3).
-            if (
-                param.reads
-                and isinstance(value, str)
-                and not (node.type == "check" and "exists" in node.params)
-            ):
+            if param.reads and isinstance(value, str) and not (node.type == "check" and "exists" in node.params):
                 read.append(value.split(".")[0])
             for key in dict.fromkeys(read):
                 if key not in written:

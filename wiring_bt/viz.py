@@ -14,9 +14,7 @@ from .build import WiringTree
 from .errors import UserError
 
 FORMATS = ("unicode", "ascii", "dot", "svg", "png")
-GRAPHVIZ_HINT = (
-    "Graphviz's `dot` is not installed: `apt-get install graphviz` (Debian/Ubuntu), or use --format dot"
-)
+GRAPHVIZ_HINT = "Graphviz's `dot` is not installed: `apt-get install graphviz` (Debian/Ubuntu), or use --format dot"
 
 _KIND_SYMBOL = {
     "unicode": {"sequence": "→", "selector": "?", "parallel": "⇉", "decorator": "◇", "leaf": "•"},
@@ -134,6 +132,4 @@ def render_graphviz(dot_source: str, fmt: str, target: Path) -> None:
         check=False,
     )
     if result.returncode != 0:
-        raise UserError(
-            f"Graphviz failed to render {target}: {result.stderr.decode(errors='replace').strip()}"
-        )
+        raise UserError(f"Graphviz failed to render {target}: {result.stderr.decode(errors='replace').strip()}")

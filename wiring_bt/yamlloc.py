@@ -56,9 +56,7 @@ def _construct_mapping(loader: _Loader, node: yaml.MappingNode) -> LocDict:
             continue
         if key in result:
             first = result.key_locs[key]
-            loader.problems.append(
-                Problem(key_loc, f"duplicate key '{key}' (first given at line {first.line})")
-            )
+            loader.problems.append(Problem(key_loc, f"duplicate key '{key}' (first given at line {first.line})"))
             continue
         result[key] = loader.construct_object(value_node, deep=True)
         result.key_locs[key] = key_loc

@@ -171,10 +171,8 @@ def sample_camera_pose(rng: np.random.Generator) -> np.ndarray:
     return pose
 
 
-def _pixels_near_segment(
-    mask: np.ndarray, a: np.ndarray, b: np.ndarray, radius_px: float
-) -> int:
-    """How many True pixels of ``mask`` (H, W) have their centre within ``radius_px`` of segment a-b ((2,) u, v)."""
+def _pixels_near_segment(mask: np.ndarray, a: np.ndarray, b: np.ndarray, radius_px: float) -> int:
+    """How many True pixels of ``mask`` (H, W) lie within ``radius_px`` of segment a-b ((2,) u, v each)."""
     height, width = mask.shape
     low = np.floor(np.minimum(a, b) - radius_px).astype(int)
     high = np.ceil(np.maximum(a, b) + radius_px).astype(int)
@@ -287,7 +285,10 @@ def generate_episode(
         raise ValueError(f"episode must be in [0, {SCENE_SEED_STRIDE}), got {episode}")
     factory = default_registry().backend("pybullet")
     config = BackendConfig(
-        kind="pybullet", scene="switchgear", seed=seed * SCENE_SEED_STRIDE + episode, options={"randomize": True}
+        kind="pybullet",
+        scene="switchgear",
+        seed=seed * SCENE_SEED_STRIDE + episode,
+        options={"randomize": True},
     )
     backend: Any = factory(config)
     rng = np.random.default_rng([seed, episode])
@@ -396,9 +397,7 @@ class DetectorDataset:
         """
         with np.load(path) as data:
             if int(data["version"]) != DATASET_VERSION:
-                raise ValueError(
-                    f"{path}: dataset version {int(data['version'])}, expected {DATASET_VERSION}"
-                )
+                raise ValueError(f"{path}: dataset version {int(data['version'])}, expected {DATASET_VERSION}")
             return DetectorDataset(data["images"], data["labels"], data["episodes"], int(data["seed"]))
 
 
@@ -427,7 +426,8 @@ def generate_dataset(
     """Generate ``images`` self-labelled pictures over ``⌈images / views_per_episode⌉`` scenes.
 
     Episodes run in ``workers`` processes (spawned: PyBullet and torch threads do not
-    survive a fork well); the result does not depend on how many.
+    survive a fork well); the result does not depend on how many. As with any spawned
+    pool, a calling script needs an ``if __name__ == "__main__":`` guard.
 
     Args:
         images: pictures in all.
@@ -495,10 +495,15 @@ def load_or_generate(
     cache_dir: Path | None = None,
     workers: int | None = None,
     progress: bool = True,
+    fresh: bool = False,
 ) -> DetectorDataset:
-    """The cached dataset of (images, seed), generated and cached first if missing."""
+    """The cached dataset of (images, seed), generated and cached first if missing.
+
+    The cache knows nothing of the simulator's version: pass ``fresh`` (regenerate and
+    overwrite) after a change to the scenes or the rendering.
+    """
     path = dataset_cache_path(images, seed, cache_dir)
-    if path.exists():
+    if path.exists() and not fresh:
         return DetectorDataset.load(path)
     dataset = generate_dataset(images, seed, workers=workers, progress=progress)
     dataset.save(path)

@@ -59,10 +59,17 @@ def load_classifier(path: str | None = None) -> GraspClassifier:
     """The classifier from ``path`` (default: the shipped weights), on CPU, in eval mode."""
     source = Path(path) if path else WEIGHTS
     if not source.exists():
-        raise FileNotFoundError(
-            f"no grasp-classifier weights at {source}: run `wiring-bt train grasp-classifier`"
-        )
+        raise FileNotFoundError(f"no grasp-classifier weights at {source}: run `wiring-bt train grasp-classifier`")
     model = GraspClassifier()
     model.load_state_dict(torch.load(source, map_location="cpu", weights_only=True))
     model.eval()
     return model
+
+
+def trained_threshold(path: str | None = None) -> float:
+    """The decision threshold chosen at training time (saved beside the weights), else 0.5."""
+    source = (Path(path) if path else WEIGHTS).with_suffix(".json")
+    try:
+        return float(json.loads(source.read_text())["threshold"])
+    except (OSError, KeyError, ValueError):
+        return 0.5

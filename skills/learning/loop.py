@@ -98,9 +98,9 @@ def f_u2o(expanded: int | np.ndarray, bin_rad: float = BIN_RAD):
     """Unoriented-to-oriented (thesis eq. 3.3): ``c = ⌊ĉ / k⌋``, ``θ`` from ``ĉ mod k``.
 
     Eq. 3.3 returns the bin's lower edge ``θ̂ (ĉ mod k)``; this returns the bin's centre
-    ``θ̂ (ĉ mod k + ½)`` instead (of the clipped last bin when θ̂ does not divide 2π), which halves the worst-case quantisation error (θ̂/2
-    instead of θ̂) and makes the error of a correct bin unbiased. Hence
-    ``f_u2o(f_o2u(c, θ))`` gives back c exactly and θ within θ̂/2.
+    ``θ̂ (ĉ mod k + ½)`` instead (of the clipped last bin when θ̂ does not divide 2π), which
+    halves the worst-case quantisation error (θ̂/2 instead of θ̂) and makes the error of a
+    correct bin unbiased. Hence ``f_u2o(f_o2u(c, θ))`` gives back c exactly and θ within θ̂/2.
 
     Args:
         expanded: ĉ, scalar or (N,) ints in [0, k C).

@@ -15,9 +15,11 @@ optimiser steps; evaluation uses the full images.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +39,10 @@ CROP_WH = (192, 144)  # training crop, px (multiples of the stride-16 branch)
 BATCH_SIZE = 32
 LEARNING_RATE = 3e-3  # AdamW peak, one-cycle (cosine) schedule
 WEIGHT_DECAY = 5e-4
-DEFAULT_EPOCHS = 40  # over the training images (one crop each per epoch)
+# Over the training images, one crop each per epoch. Held out: 10 epochs gave mAP@0.5 0.985
+# (angle error 2.9°), 16 give 0.989 (2.2°, weights/detector.json); the whole default run then
+# took 12.7 min on 2 cores that other jobs shared (≈ 0.31 s per step of 32 crops when free).
+DEFAULT_EPOCHS = 16
 # Loss weights: objectness, box (offset + log side), LOOP class; per positive cell.
 BOX_WEIGHT = 2.0
 CLASS_WEIGHT = 1.0
@@ -176,11 +181,30 @@ def _augmented_batch(
 # -- training -------------------------------------------------------------------------------
 
 
-def _set_deterministic(seed: int) -> None:
+@contextlib.contextmanager
+def _deterministic(seed: int) -> Iterator[None]:
+    """Seeded, deterministic, fixed-thread torch for the block; the caller's settings come back after."""
+    deterministic, threads = torch.are_deterministic_algorithms_enabled(), torch.get_num_threads()
     torch.manual_seed(seed)
     np.random.seed(seed)
     torch.use_deterministic_algorithms(True)
     torch.set_num_threads(TRAIN_THREADS)
+    try:
+        yield
+    finally:
+        torch.use_deterministic_algorithms(deterministic)
+        torch.set_num_threads(threads)
+
+
+def _json_safe(value: Any) -> Any:
+    """NaN (an AP of a class absent from the held-out set) as null: JSON has no NaN."""
+    if isinstance(value, float) and math.isnan(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_json_safe(v) for v in value]
+    return value
 
 
 def fit(
@@ -323,7 +347,9 @@ def evaluate_detector(
         positives = int(np.sum(labels[:, 4] == c))
         ap[name] = _average_precision(np.array(per_class[c]["scores"]), np.array(per_class[c]["hits"], bool), positives)
         recall[name] = operating[c]["hits"] / positives if positives else float("nan")
-        precision[name] = operating[c]["hits"] / operating[c]["detections"] if operating[c]["detections"] else float("nan")
+        precision[name] = (
+            operating[c]["hits"] / operating[c]["detections"] if operating[c]["detections"] else float("nan")
+        )
     errors_array = np.array(errors, dtype=float)
     return {
         "map50": float(np.nanmean(list(ap.values()))),
@@ -333,8 +359,8 @@ def evaluate_detector(
         "angle_error_p95_deg": float(np.percentile(errors_array, 95)) if len(errors) else float("nan"),
         "recall": recall,
         "precision": precision,
-        "images": int(len(images)),
-        "labels": int(len(labels)),
+        "images": len(images),
+        "labels": len(labels),
     }
 
 
@@ -350,6 +376,7 @@ def train_detector(
     *,
     cache_dir: Path | None = None,
     workers: int | None = None,
+    fresh_data: bool = False,
 ) -> dict[str, Any]:
     """Generate (or load the cached) dataset, train, evaluate on held-out scenes, save.
 
@@ -362,6 +389,7 @@ def train_detector(
         progress: tqdm bars.
         cache_dir: dataset cache folder (see :func:`~skills.learning.detector_data.dataset_cache_path`).
         workers: data-generation processes.
+        fresh_data: regenerate the dataset even if cached (after a simulator change).
 
     Returns:
         The metrics written to the JSON: the run's settings, held-out ``map50``, ``ap50``,
@@ -371,15 +399,15 @@ def train_detector(
     started = time.perf_counter()
     epochs = DEFAULT_EPOCHS if epochs is None else epochs
     out = Path(out) if out is not None else WEIGHTS
-    _set_deterministic(seed)
-    dataset = load_or_generate(images, seed, cache_dir=cache_dir, workers=workers, progress=progress)
+    dataset = load_or_generate(images, seed, cache_dir=cache_dir, workers=workers, progress=progress, fresh=fresh_data)
     data_seconds = time.perf_counter() - started
     train, held_out = dataset.split_by_episode(HELD_OUT_SHARE)
-    model = TerminalDetector()
-    fit_started = time.perf_counter()
-    history = fit(model, train, epochs, seed=seed, progress=progress)
-    train_seconds = time.perf_counter() - fit_started
-    metrics = evaluate_detector(model, held_out.images, held_out.labels)
+    with _deterministic(seed):
+        model = TerminalDetector()
+        fit_started = time.perf_counter()
+        history = fit(model, train, epochs, seed=seed, progress=progress)
+        train_seconds = time.perf_counter() - fit_started
+        metrics = evaluate_detector(model, held_out.images, held_out.labels)
     metrics = {
         "images": images,
         "seed": seed,
@@ -399,7 +427,7 @@ def train_detector(
         "torch": torch.__version__,
     }
     save_detector(model, out, {"map50": metrics["map50"], "images": images, "seed": seed, "epochs": epochs})
-    out.with_suffix(".json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
+    out.with_suffix(".json").write_text(json.dumps(_json_safe(metrics), indent=2) + "\n", encoding="utf-8")
     return metrics
 
 
@@ -410,12 +438,19 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--epochs", type=int, default=None, help=f"passes over the training images ({DEFAULT_EPOCHS})")
     parser.add_argument("--out", type=Path, default=None, help=f"weights path ({WEIGHTS})")
     parser.add_argument("--cache-dir", type=Path, default=None, help="dataset cache folder")
+    parser.add_argument("--fresh-data", action="store_true", help="regenerate the dataset even if cached")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
     metrics = train_detector(
-        args.images, args.seed, args.epochs, args.out, progress=not args.quiet, cache_dir=args.cache_dir
+        args.images,
+        args.seed,
+        args.epochs,
+        args.out,
+        progress=not args.quiet,
+        cache_dir=args.cache_dir,
+        fresh_data=args.fresh_data,
     )
-    print(json.dumps({k: v for k, v in metrics.items() if k != "loss_history"}, indent=2))
+    print(json.dumps(_json_safe({k: v for k, v in metrics.items() if k != "loss_history"}), indent=2))
 
 
 if __name__ == "__main__":

@@ -104,7 +104,7 @@ def train_grasp_classifier(
     if samples is None:
         samples = collect_grasps(grasps, seed, workers)
         _save(cache, samples)
-    split = int(round(len(samples) * (1 - HELD_OUT_SHARE)))
+    split = round(len(samples) * (1 - HELD_OUT_SHARE))
     train, held_out = samples[:split], samples[split:]
     model, losses = fit(train, seed, epochs)
     train_p = good_probability(model, np.array([s.taxels_n for s in train]))
@@ -145,7 +145,12 @@ def _load(path: Path) -> list[GraspSample] | None:
         return [
             GraspSample(t, bool(g), float(d), float(a), str(w), str(i))
             for t, g, d, a, w, i in zip(
-                data["taxels"], data["good"], data["distance"], data["angle"], data["wire"], data["intended"],
+                data["taxels"],
+                data["good"],
+                data["distance"],
+                data["angle"],
+                data["wire"],
+                data["intended"],
                 strict=True,
             )
         ]

@@ -50,9 +50,7 @@ def _as_points(name: str, array: npt.ArrayLike, columns: int) -> np.ndarray:
     return points
 
 
-def project(
-    K: npt.ArrayLike, T_world_cam: npt.ArrayLike, points_world: npt.ArrayLike
-) -> tuple[np.ndarray, np.ndarray]:
+def project(K: npt.ArrayLike, T_world_cam: npt.ArrayLike, points_world: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Project world points into the image with the pinhole model (thesis eq. 2.1).
 
     ``[u, v, 1]ᵀ ∝ K R_camᵀ (p - t_cam)``, where ``(R_cam, t_cam)`` is ``T_world_cam``.
@@ -83,9 +81,7 @@ def project(
     return uv, depth
 
 
-def pixel_ray(
-    K: npt.ArrayLike, T_world_cam: npt.ArrayLike, uv: npt.ArrayLike
-) -> tuple[np.ndarray, np.ndarray]:
+def pixel_ray(K: npt.ArrayLike, T_world_cam: npt.ArrayLike, uv: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """The world rays through pixels (thesis eq. 2.2), the input of triangulation.
 
     The ray of pixel (u, v) starts at the camera centre ``c = t_cam`` and goes along
@@ -140,17 +136,14 @@ def closest_point_to_rays(origins: npt.ArrayLike, directions: npt.ArrayLike) -> 
     directions = _as_points("directions", directions, 3)
     if origins.shape != directions.shape:
         raise ValueError(
-            f"closest_point_to_rays: origins {origins.shape} and directions {directions.shape} "
-            "differ in length"
+            f"closest_point_to_rays: origins {origins.shape} and directions {directions.shape} differ in length"
         )
     count = len(origins)
     if count < 2:
         raise ValueError(f"closest_point_to_rays: need at least 2 rays, got {count}")
     norms = np.linalg.norm(directions, axis=1)
     if np.any(norms < 1e-12):
-        raise ValueError(
-            f"closest_point_to_rays: zero direction for ray(s) {np.flatnonzero(norms < 1e-12).tolist()}"
-        )
+        raise ValueError(f"closest_point_to_rays: zero direction for ray(s) {np.flatnonzero(norms < 1e-12).tolist()}")
     unit = directions / norms[:, None]
     projectors = np.eye(3)[None] - unit[:, :, None] * unit[:, None, :]  # (N, 3, 3)
     normal_matrix = projectors.sum(axis=0)
@@ -166,9 +159,7 @@ def closest_point_to_rays(origins: npt.ArrayLike, directions: npt.ArrayLike) -> 
     return point, float(np.sqrt(np.mean(distances**2)))
 
 
-def triangulate_pixels(
-    K: npt.ArrayLike, T_world_cams: npt.ArrayLike, uv: npt.ArrayLike
-) -> tuple[np.ndarray, float]:
+def triangulate_pixels(K: npt.ArrayLike, T_world_cams: npt.ArrayLike, uv: npt.ArrayLike) -> tuple[np.ndarray, float]:
     """τ(y_1..n, C_1..n) of thesis eq. 2.3: one image feature seen from n camera poses.
 
     The rays of :func:`pixel_ray` through ``uv[i]`` from pose ``T_world_cams[i]``, and their
@@ -252,9 +243,7 @@ def back_project_at_depth_world(
     return back_project_at_depth(K, uv, depth_m) @ pose[:3, :3].T + pose[:3, 3]
 
 
-def terminal_pose(
-    p_tip: npt.ArrayLike, p_centre: npt.ArrayLike, up: npt.ArrayLike = (0.0, 0.0, 1.0)
-) -> np.ndarray:
+def terminal_pose(p_tip: npt.ArrayLike, p_centre: npt.ArrayLike, up: npt.ArrayLike = (0.0, 0.0, 1.0)) -> np.ndarray:
     """The wire-terminal pose ``⁰T_w`` from two triangulated points (thesis eq. 2.5).
 
     ``x = (p_w - p_c) / ‖p_w - p_c‖`` runs along the terminal's symmetry axis towards the

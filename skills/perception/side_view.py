@@ -97,7 +97,10 @@ def admissible(
     """ĥ of thesis §2.5.3 / the working region of §2.6: whether the grasp is usable, and why not."""
     d_mm, m_deg = 1000 * measured.distance_m, math.degrees(measured.angle_rad)
     if measured.distance_m < min_distance_m:
-        return False, f"the terminal protrudes only {d_mm:.0f} mm (at least {1000 * min_distance_m:.0f} mm needed)"
+        return (
+            False,
+            f"the terminal protrudes only {d_mm:.0f} mm (at least {1000 * min_distance_m:.0f} mm needed)",
+        )
     if measured.distance_m > max_distance_m:
         return False, f"the terminal protrudes {d_mm:.0f} mm (at most {1000 * max_distance_m:.0f} mm)"
     if abs(measured.angle_rad) > max_angle_rad:

@@ -244,9 +244,7 @@ def wire_mask(
         # Where dark insulation meets a light ferrule the blend can pass through the
         # background's colour: a dip across the wire that the opening may cut. Pieces within
         # JUNCTION_GAP_PX of the largest component belong to it.
-        reach = cv2.dilate(
-            largest, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * JUNCTION_GAP_PX + 1,) * 2)
-        )
+        reach = cv2.dilate(largest, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * JUNCTION_GAP_PX + 1,) * 2))
         pieces = np.isin(labels, np.unique(labels[(reach > 0) & (labels > 0)])).astype(np.uint8)
         contours, _ = cv2.findContours(pieces, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         cv2.drawContours(mask, contours, -1, 1, thickness=cv2.FILLED)

@@ -74,9 +74,7 @@ class MotionExecutor:
         ValueError: non-positive period, or limits for another number of joints.
     """
 
-    def __init__(
-        self, backend: Backend, kinematics: Kinematics, period_s: float = 0.01, limits: Limits | None = None
-    ):
+    def __init__(self, backend: Backend, kinematics: Kinematics, period_s: float = 0.01, limits: Limits | None = None):
         if not period_s > 0.0:
             raise ValueError(f"period_s must be positive, got {period_s}")
         limits = Limits.panda() if limits is None else limits

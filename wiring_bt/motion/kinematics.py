@@ -80,15 +80,11 @@ class Kinematics:
         known = list(full.names[1:])
         unknown = [name for name in arm_joints if name not in known]
         if unknown:
-            raise ValueError(
-                f"unknown joint(s) {', '.join(unknown)} in {path.name} (known: {', '.join(known)})"
-            )
+            raise ValueError(f"unknown joint(s) {', '.join(unknown)} in {path.name} (known: {', '.join(known)})")
         locked = [full.getJointId(name) for name in known if name not in arm_joints]
         model = pin.buildReducedModel(full, locked, pin.neutral(full)) if locked else full
         if list(model.names[1:]) != list(arm_joints):
-            raise ValueError(
-                f"arm_joints must follow the model order {list(model.names[1:])}, got {list(arm_joints)}"
-            )
+            raise ValueError(f"arm_joints must follow the model order {list(model.names[1:])}, got {list(arm_joints)}")
         if model.nq != len(arm_joints) or model.nv != len(arm_joints):
             raise ValueError("every arm joint must have exactly one degree of freedom")
         self.model = model

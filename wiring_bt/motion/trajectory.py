@@ -80,9 +80,7 @@ class Limits:
             raise ValueError(f"Limits arrays must have one length, got shapes {sorted(shapes)}")
 
     @classmethod
-    def panda(
-        cls, scale_velocity: float = 0.3, scale_acceleration: float = 0.3, scale_jerk: float = 0.1
-    ) -> Limits:
+    def panda(cls, scale_velocity: float = 0.3, scale_acceleration: float = 0.3, scale_jerk: float = 0.1) -> Limits:
         """A fraction of the Panda datasheet limits.
 
         The defaults are conservative on purpose: 0.3 of velocity and acceleration and 0.1
@@ -326,9 +324,7 @@ def plan_linear(
         if not value > 0.0:
             raise ValueError(f"{name} must be positive, got {value}")
     q0 = _vector(q0, kin.dof, "q0")
-    joint_speed_limit = (
-        kin.velocity_limit_rad_s if joint_velocity_limit_rad_s is None else joint_velocity_limit_rad_s
-    )
+    joint_speed_limit = kin.velocity_limit_rad_s if joint_velocity_limit_rad_s is None else joint_velocity_limit_rad_s
     kin.check_reach(target, frame)
     start = kin.frame_pose(q0, frame)
     start_p, start_r = start[:3, 3], start[:3, :3]
@@ -488,15 +484,12 @@ def _sampled(positions: np.ndarray, spacing_s: float) -> JointTrajectory:
     return JointTrajectory(steps * spacing_s, sample, (positions[0], rest, rest), (positions[-1], rest, rest))
 
 
-def _check_within(
-    what: str, lowest: np.ndarray, highest: np.ndarray, lower: np.ndarray, upper: np.ndarray
-) -> None:
+def _check_within(what: str, lowest: np.ndarray, highest: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
     for joint, (low, high, lo, hi) in enumerate(zip(lowest, highest, lower, upper, strict=True)):
         if low < lo - _END_TOLERANCE or high > hi + _END_TOLERANCE:
             value = low if low < lo - _END_TOLERANCE else high
             raise Unreachable(
-                f"the {what} takes joint {joint + 1} to {value:.3f} rad, "
-                f"outside its limits [{lo:.3f}, {hi:.3f}] rad"
+                f"the {what} takes joint {joint + 1} to {value:.3f} rad, outside its limits [{lo:.3f}, {hi:.3f}] rad"
             )
 
 
