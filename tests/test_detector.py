@@ -150,6 +150,7 @@ def test_labels_land_on_the_ferrule_and_point_at_the_tip(labelled_views) -> None
             row = np.array([0, *label.centre_px, label.side_px, label.class_index, label.angle_rad, label.length_px])
             _assert_on_ferrule(view.segmentation, view.wire_bodies[label.wire], row)
             count += 1
+        assert view.hidden_wire not in {label.wire for label in view.labels}  # a hidden ferrule is no label
     assert count >= 5
 
 

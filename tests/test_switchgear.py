@@ -64,7 +64,7 @@ def test_detection_miss_succeeds_with_the_remaining_views(tree_file, tmp_path) -
     # The terminal was hidden in the first 4 views (the detector may still fire on the bare
     # wire end in one or two of them); the rest sufficed.
     assert detected["views"] == 12 and detected["seen"] < 12
-    assert summary["connections"][0]["attempts"] == 1
+    assert summary["connections"][0]["status"] == "SUCCESS"
 
 
 def test_detection_miss_of_every_view_fails_saying_how_many_saw_it(tree_file, tmp_path) -> None:

@@ -15,8 +15,12 @@ clamped to 12-80 px), its class (terminal / bad-crimped) and the image angle roo
 LOOP-encoded at training time (:mod:`skills.learning.loop`). A label whose centre is outside
 the image, or whose ferrule does not show in the segmentation mask, is dropped.
 
+Negatives: views aimed beside the tips, and views in which one wire's ferrule is hidden (the
+backend's ``detection_miss`` fault), so a bare wire end is not taken for a terminal.
+
 The simulator is reached only through the backend registry and duck typing (``reset_arm``,
-``labelling_truth``, ``scene``), never by importing ``sim``: ``skills`` must not import it.
+``labelling_truth``, ``scene``, ``set_task_context``), never by importing ``sim``: ``skills``
+must not import it.
 """
 
 from __future__ import annotations
@@ -57,6 +61,10 @@ TIP_REGION_Y_M = (-0.13, 0.13)
 OFF_REGION_X_M = (0.26, 0.62)
 OFF_REGION_Y_M = (-0.32, 0.32)
 OFF_TARGET_SHARE = 0.2
+# Views in which one wire's ferrule is hidden (the backend's ``detection_miss`` fault, "the
+# terminal is not visible"): without them the detector learnt to report a terminal at any
+# wire end (6 of 45 hidden-ferrule views), which is what the fault must not produce.
+HIDDEN_FERRULE_SHARE = 0.2
 CAMERA_HEIGHT_M = (0.12, 0.35)  # above the rack top (the brief's range; 0.18 m in detect_terminal)
 CAMERA_TILT_DEG = 10.0  # off straight down, each of two axes, deg
 # Camera looking straight down, x along world x: OpenCV axes z forward (down), y down in the
@@ -76,7 +84,7 @@ MIN_VISIBLE_SHARE = 0.2
 
 SCENE_SEED_STRIDE = 1000  # scene seed = seed * 1000 + episode (the brief's convention)
 VIEWS_PER_EPISODE = 20  # ~0.45 s to build a scene, ~25 ms a view: 20 views amortise the build
-DATASET_VERSION = 1  # bump when what a cached file holds changes
+DATASET_VERSION = 2  # bump when what a cached file holds changes
 
 LABEL_COLUMNS = ("image", "cx", "cy", "side", "class", "angle", "length")
 """Columns of :attr:`DetectorDataset.labels`: image index, centre u, v (px), square side (px),
@@ -119,6 +127,7 @@ class LabelledView:
         T_world_cam: (4, 4) camera pose, OpenCV axes.
         segmentation: (H, W) int32 body ids, kept only when asked (tests).
         wire_bodies: wire name -> body id in ``segmentation``.
+        hidden_wire: the wire whose ferrule was hidden in this view (never labelled), if any.
     """
 
     image_rgb: np.ndarray
@@ -128,6 +137,7 @@ class LabelledView:
     T_world_cam: np.ndarray
     segmentation: np.ndarray | None = None
     wire_bodies: dict[str, int] = field(default_factory=dict)
+    hidden_wire: str | None = None
 
 
 def _rotation(axis: str, angle_rad: float) -> np.ndarray:
@@ -262,7 +272,8 @@ def generate_episode(
     """Build one randomised scene and take ``views`` labelled hand-camera pictures in it.
 
     Deterministic in (seed, episode): the scene seed is ``seed * 1000 + episode`` and the
-    views draw from ``numpy.random.default_rng([seed, episode])``.
+    views draw from ``numpy.random.default_rng([seed, episode])``. In a share
+    :data:`HIDDEN_FERRULE_SHARE` of the views one wire's ferrule is hidden (a negative).
 
     Args:
         seed: the dataset's seed.
@@ -277,7 +288,7 @@ def generate_episode(
         ValueError: episode outside [0, 1000) (its scene seed would collide with another seed's).
     """
     from wiring_bt.backend import BackendConfig
-    from wiring_bt.faults import FaultPlan
+    from wiring_bt.faults import parse_plan
     from wiring_bt.motion.kinematics import Unreachable
     from wiring_bt.registry import default_registry
 
@@ -294,10 +305,13 @@ def generate_episode(
     rng = np.random.default_rng([seed, episode])
     out = []
     try:
-        backend.start(FaultPlan())
+        # detection_miss:views=1 hides the ferrule of the task's wire in the first hand
+        # capture after each new task context, and nothing while there is no task.
+        backend.start(parse_plan(["detection_miss:views=1"]))
         kinematics = _kinematics(backend.robot_urdf)
         home = backend.home_rad
         wire_bodies = {name: slot.wire.body for name, slot in backend.scene.wires.items()}
+        names = sorted(wire_bodies)
         while len(out) < views:
             pose = sample_camera_pose(rng)
             try:
@@ -306,7 +320,12 @@ def generate_episode(
                 continue  # some yaws are beyond the wrist: draw another view
             backend.reset_arm(q)
             backend.step(0.01)
+            hidden = names[int(rng.integers(len(names)))] if rng.random() < HIDDEN_FERRULE_SHARE else None
+            if hidden is not None:
+                backend.set_task_context(hidden, len(out) + 1)  # a new context: this capture hides it
             frame = backend.capture("hand", with_segmentation=True)
+            if hidden is not None:
+                backend.set_task_context(None, None)
             labels = label_view(
                 frame.K,
                 frame.T_world_cam,
@@ -315,6 +334,7 @@ def generate_episode(
                 frame.segmentation,
                 wire_bodies,
             )
+            labels = tuple(label for label in labels if label.wire != hidden)
             out.append(
                 LabelledView(
                     image_rgb=frame.image_rgb,
@@ -324,6 +344,7 @@ def generate_episode(
                     T_world_cam=frame.T_world_cam,
                     segmentation=frame.segmentation if keep_segmentation else None,
                     wire_bodies=wire_bodies,
+                    hidden_wire=hidden,
                 )
             )
     finally:
