@@ -51,7 +51,7 @@ ACTIVE_WIRE_CHECK_S = 0.05
 SERVO_POSITION_GAIN = 0.3
 SERVO_VELOCITY_GAIN = 1.0
 BAD_GRASP_SHIFT_M = 0.03  # bad_grasp short/long: the wire sits this far off along its axis
-BAD_GRASP_TILT_DEG = 30.0  # bad_grasp tilted: beyond the ±20° admissible (thesis §2.6)
+BAD_GRASP_TILT_DEG = 35.0  # bad_grasp tilted: well beyond the ±20° admissible (thesis §2.6)
 RESTORE_AFTER_S = 0.3  # a wire released from a bad grasp lies back on its rack this soon
 
 

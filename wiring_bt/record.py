@@ -90,7 +90,7 @@ class EventLog:
         self.failures: list[dict[str, Any]] = []
         self.failures_total = 0
         self._wall0 = time.perf_counter()
-        self._file = path.open("a", encoding="utf-8", buffering=1)
+        self._file = path.open("w", encoding="utf-8", buffering=1)  # a reused --out starts afresh
         self._log = structlog.wrap_logger(
             structlog.WriteLogger(self._file),
             processors=[

@@ -62,8 +62,8 @@ OFF_REGION_X_M = (0.26, 0.62)
 OFF_REGION_Y_M = (-0.32, 0.32)
 OFF_TARGET_SHARE = 0.2
 # Views in which one wire's ferrule is hidden (the backend's ``detection_miss`` fault, "the
-# terminal is not visible"): without them the detector learnt to report a terminal at any
-# wire end (6 of 45 hidden-ferrule views), which is what the fault must not produce.
+# terminal is not visible"): without them the detector reported a terminal at the bare wire
+# end in 6 of 45 hidden-ferrule views; with them in 1 of 45.
 HIDDEN_FERRULE_SHARE = 0.2
 CAMERA_HEIGHT_M = (0.12, 0.35)  # above the rack top (the brief's range; 0.18 m in detect_terminal)
 CAMERA_TILT_DEG = 10.0  # off straight down, each of two axes, deg

@@ -39,9 +39,10 @@ CROP_WH = (192, 144)  # training crop, px (multiples of the stride-16 branch)
 BATCH_SIZE = 32
 LEARNING_RATE = 3e-3  # AdamW peak, one-cycle (cosine) schedule
 WEIGHT_DECAY = 5e-4
-# Over the training images, one crop each per epoch. Held out: 10 epochs gave mAP@0.5 0.985
-# (angle error 2.9°), 16 give 0.989 (2.2°, weights/detector.json); the whole default run then
-# took 12.7 min on 2 cores that other jobs shared (≈ 0.31 s per step of 32 crops when free).
+# Over the training images, one crop each per epoch. Held out, 16 epochs give mAP@0.5 0.994 and
+# a 2.5° angle error (weights/detector.json; 10 epochs gave 0.985). The whole default run takes
+# 6.0 min on 2 free cores (≈ 0.17 s per step of 32 crops) and took 12.7 min when other jobs
+# shared the cores: more epochs would not fit the 15 min budget then.
 DEFAULT_EPOCHS = 16
 # Loss weights: objectness, box (offset + log side), LOOP class; per positive cell.
 BOX_WEIGHT = 2.0
