@@ -4,12 +4,12 @@ Every pose here is ``T_world_cam``, a (4, 4) homogeneous transform from the came
 frame to the world, in OpenCV axes: z forward along the optical axis, x right and y down in
 the image. Pixel coordinates ``(u, v)`` are OpenCV's too: u to the right, v down, and the
 centre of pixel ``image[v, u]`` sits at the integer coordinates ``(u, v)``. The pinhole model
-is the thesis' eq. 2.1 (``y = A [R | t] p``); :func:`pixel_ray` is its inverse, the rays that
-are triangulated (thesis §2.5.3).
+(thesis eq. 2.1) and its inverse rays live in :mod:`skills.perception.geometry` (``project``,
+``pixel_ray``), where the skills use them; the tests check renders against them.
 
 PyBullet renders with OpenGL conventions (the camera looks down its -z with y up, clip-space
 matrices column-major). :func:`pybullet_matrices` converts, and builds the projection from K
-itself so that the rendered image and :func:`project` agree to a fraction of a pixel: the
+itself so that the rendered image and the pinhole projection agree to a fraction of a pixel: the
 TinyRenderer samples pixel ``(u, v)`` at a different sub-pixel point than OpenGL does
 (measured, see ``_SAMPLE_OFFSET_PX``), so ``computeProjectionMatrixFOV`` alone would put the
 principal point half a pixel off in each axis.
@@ -350,71 +350,6 @@ def render(
         depth_m=buffers.depth_m,
         segmentation=segmentation,
     )
-
-
-def _check_points(name: str, array: np.ndarray, columns: int) -> np.ndarray:
-    array = np.asarray(array, dtype=float)
-    if array.ndim != 2 or array.shape[1] != columns:
-        raise ValueError(f"{name} must have shape (N, {columns}), got {array.shape}")
-    return array
-
-
-def project(K: np.ndarray, T_world_cam: np.ndarray, points_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Project world points into the image with the pinhole model (thesis eq. 2.1).
-
-    ``[u, v, 1]ᵀ ∝ K (R_camᵀ (p - t_cam))``: the same model the self-labelling uses to draw
-    a terminal's box into every hand-camera image.
-
-    Args:
-        K: (3, 3) intrinsics, pixels.
-        T_world_cam: (4, 4) camera pose, world frame, OpenCV axes.
-        points_world: (N, 3) points, world frame, m.
-
-    Returns:
-        (uv, depth): (N, 2) pixel coordinates (u right, v down; NaN for points with depth ≤ 0,
-        which lie behind the camera and have no image) and (N,) depth along the optical
-        axis, m.
-
-    Raises:
-        ValueError: ``points_world`` is not (N, 3).
-    """
-    points_world = _check_points("points_world", points_world, 3)
-    T_cam_world = np.linalg.inv(np.asarray(T_world_cam, dtype=float))
-    points_cam = points_world @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
-    depth = points_cam[:, 2]
-    homogeneous = points_cam @ np.asarray(K, dtype=float).T
-    with np.errstate(divide="ignore", invalid="ignore"):
-        uv = homogeneous[:, :2] / homogeneous[:, 2:3]
-    uv[depth <= 0.0] = np.nan
-    return uv, depth
-
-
-def pixel_ray(K: np.ndarray, T_world_cam: np.ndarray, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Back-project pixels into world rays (thesis eq. 2.2 style, the input of triangulation).
-
-    The ray of pixel (u, v) starts at the camera centre and goes through
-    ``R_cam K⁻¹ [u, v, 1]ᵀ``; every point on it projects back to (u, v).
-
-    Args:
-        K: (3, 3) intrinsics, pixels.
-        T_world_cam: (4, 4) camera pose, world frame, OpenCV axes.
-        uv: (N, 2) pixel coordinates (u right, v down).
-
-    Returns:
-        (origins, directions): (N, 3) the camera centre, world frame, m, and (N, 3) unit
-        directions, world frame, pointing in front of the camera.
-
-    Raises:
-        ValueError: ``uv`` is not (N, 2).
-    """
-    uv = _check_points("uv", uv, 2)
-    pose = np.asarray(T_world_cam, dtype=float)
-    homogeneous = np.column_stack([uv, np.ones(len(uv))])
-    directions_cam = np.linalg.solve(np.asarray(K, dtype=float), homogeneous.T).T
-    directions = directions_cam @ pose[:3, :3].T
-    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
-    origins = np.repeat(pose[None, :3, 3], len(uv), axis=0)
-    return origins, directions
 
 
 def black_frame(frame: CameraFrame) -> CameraFrame:

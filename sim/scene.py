@@ -243,6 +243,14 @@ def _perturb(rng: np.random.Generator, pose: np.ndarray, mm: float, deg: float) 
     return moved
 
 
+def _robot_on_table(client: int, config: dict[str, Any]) -> Scene:
+    """What every scene has: the arm and the table (its top at z = 0)."""
+    scene = Scene(name=config["name"], config=config, robot=_load_robot(client, config))
+    table = config["table"]["size"]
+    scene.static_bodies["table"] = _box(client, table, [0.35, 0.0, -table[2] / 2], [0.78, 0.72, 0.62, 1.0])
+    return scene
+
+
 def build_switchgear(
     client: int,
     config: dict[str, Any],
@@ -251,10 +259,7 @@ def build_switchgear(
     fault_rng: np.random.Generator,
     randomize: bool = False,
 ) -> Scene:
-    robot = _load_robot(client, config)
-    scene = Scene(name=config["name"], config=config, robot=robot)
-    table = config["table"]["size"]
-    scene.static_bodies["table"] = _box(client, table, [0.35, 0.0, -table[2] / 2], [0.78, 0.72, 0.62, 1.0])
+    scene = _robot_on_table(client, config)
     rack = config["rack"]
     scene.static_bodies["rack"] = _box(client, rack["size"], rack["center"], [0.25, 0.25, 0.28, 1.0])
     front_x = rack["center"][0] - rack["size"][0] / 2
@@ -324,10 +329,7 @@ def build_reshape(
     fault_rng: np.random.Generator,
     randomize: bool = False,
 ) -> Scene:
-    robot = _load_robot(client, config)
-    scene = Scene(name=config["name"], config=config, robot=robot)
-    table = config["table"]["size"]
-    scene.static_bodies["table"] = _box(client, table, [0.35, 0.0, -table[2] / 2], [0.78, 0.72, 0.62, 1.0])
+    scene = _robot_on_table(client, config)
     rope = config["rope"]
     spec = WireSpec(
         name="rope",

@@ -21,12 +21,11 @@ from sim.camera import (
     decode_segmentation,
     intrinsics,
     look_at,
-    pixel_ray,
-    project,
     pybullet_matrices,
     render,
     render_buffers,
 )
+from skills.perception.geometry import pixel_ray, project
 from wiring_bt.backend import Pose
 
 REPO = Path(__file__).resolve().parents[1]

@@ -77,21 +77,6 @@ def test_project_is_the_pinhole_model() -> None:
         np.testing.assert_allclose(depth, z, rtol=0, atol=1e-12)
 
 
-def test_project_and_pixel_ray_agree_with_the_simulated_camera() -> None:
-    rng = np.random.default_rng(1)
-    for _ in range(10):
-        pose = random_pose(rng)
-        points = rng.uniform(-2.0, 2.0, (40, 3))
-        uv, depth = project(K, pose, points)
-        sim_uv, sim_depth = sim_camera.project(K, pose, points)
-        # Equal to rounding: R^T (p - t) here, inv(T) p there.
-        np.testing.assert_allclose(uv, sim_uv, rtol=1e-12, atol=1e-9, equal_nan=True)
-        np.testing.assert_allclose(depth, sim_depth, rtol=0, atol=1e-12)
-        pixels = rng.uniform(0.0, 640.0, (40, 2))
-        for mine, theirs in zip(pixel_ray(K, pose, pixels), sim_camera.pixel_ray(K, pose, pixels), strict=True):
-            np.testing.assert_allclose(mine, theirs, rtol=0, atol=1e-12)
-
-
 def test_points_behind_the_camera_have_no_pixel() -> None:
     uv, depth = project(K, np.eye(4), np.array([[0.0, 0.0, -1.0], [0.0, 0.0, 0.0], [0.1, 0.0, 1.0]]))
     assert np.isnan(uv[:2]).all() and not np.isnan(uv[2]).any()
