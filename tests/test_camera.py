@@ -276,7 +276,8 @@ def test_opengl_renderer_renders_the_same_intrinsics():
         """
         import pkgutil, sys
         import numpy as np, pybullet as p
-        from sim.camera import CameraSpec, intrinsics, look_at, project, render, pixel_ray
+        from sim.camera import CameraSpec, intrinsics, look_at, render
+        from skills.perception.geometry import pixel_ray, project
         c = p.connect(p.DIRECT)
         if p.loadPlugin(pkgutil.get_loader("eglRenderer").get_filename(), "_eglRendererPlugin",
                         physicsClientId=c) < 0:
@@ -304,8 +305,12 @@ def test_opengl_renderer_renders_the_same_intrinsics():
         )
     except subprocess.TimeoutExpired:
         pytest.skip("eglRenderer plugin hung")
-    if result.returncode != 0:
-        pytest.skip(f"eglRenderer plugin unavailable (exit {result.returncode}): {result.stderr[-300:]}")
+    if result.returncode == 3:
+        pytest.skip("eglRenderer plugin unavailable on this machine")
+    # Anything else (a crash of the plugin aside) is this code's failure, not the machine's.
+    if result.returncode < 0:
+        pytest.skip(f"eglRenderer plugin crashed (signal {-result.returncode})")
+    assert result.returncode == 0, result.stderr[-600:]
     (line,) = [line for line in result.stdout.splitlines() if line.startswith("max_error_px")]
     assert float(line.split()[1]) < CENTROID_TOLERANCE_PX
 
