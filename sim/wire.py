@@ -105,6 +105,29 @@ def bad_crimped(spec: WireSpec) -> WireSpec:
     )
 
 
+def _along_x(client: int, geometry: int, radius: float, length: float, rgba: Sequence[float]) -> tuple[int, int]:
+    """Collision and visual shapes of a capsule or cylinder from x = 0 to x = length."""
+    centre = [length / 2, 0, 0]
+    collision = p.createCollisionShape(
+        geometry,
+        radius=radius,
+        height=length,
+        collisionFramePosition=centre,
+        collisionFrameOrientation=_Z_TO_X,
+        physicsClientId=client,
+    )
+    visual = p.createVisualShape(
+        geometry,
+        radius=radius,
+        length=length,
+        rgbaColor=list(rgba),
+        visualFramePosition=centre,
+        visualFrameOrientation=_Z_TO_X,
+        physicsClientId=client,
+    )
+    return collision, visual
+
+
 def _capsule_inertia(mass: float, radius: float, length: float, scale: float) -> list[float]:
     # Solid cylinder about its centre, axis along x.
     axial = 0.5 * mass * radius**2
@@ -165,41 +188,9 @@ class Wire:
             raise ValueError(f"rest angles: expected {2 * (n - 1)} values, got {self.rest.shape}")
         length, radius = spec.segment_length_m, spec.radius_m
         seg_mass = spec.mass_per_m_kg * length
-        capsule = p.createCollisionShape(
-            p.GEOM_CAPSULE,
-            radius=radius,
-            height=length,
-            collisionFramePosition=[length / 2, 0, 0],
-            collisionFrameOrientation=_Z_TO_X,
-            physicsClientId=client,
-        )
-        capsule_visual = p.createVisualShape(
-            p.GEOM_CAPSULE,
-            radius=radius,
-            length=length,
-            rgbaColor=spec.rgba,
-            visualFramePosition=[length / 2, 0, 0],
-            visualFrameOrientation=_Z_TO_X,
-            physicsClientId=client,
-        )
+        capsule, capsule_visual = _along_x(client, p.GEOM_CAPSULE, radius, length, spec.rgba)
         f_len, f_rad = spec.ferrule_length_m, spec.ferrule_diameter_m / 2
-        ferrule = p.createCollisionShape(
-            p.GEOM_CYLINDER,
-            radius=f_rad,
-            height=f_len,
-            collisionFramePosition=[f_len / 2, 0, 0],
-            collisionFrameOrientation=_Z_TO_X,
-            physicsClientId=client,
-        )
-        ferrule_visual = p.createVisualShape(
-            p.GEOM_CYLINDER,
-            radius=f_rad,
-            length=f_len,
-            rgbaColor=spec.ferrule_rgba,
-            visualFramePosition=[f_len / 2, 0, 0],
-            visualFrameOrientation=_Z_TO_X,
-            physicsClientId=client,
-        )
+        ferrule, ferrule_visual = _along_x(client, p.GEOM_CYLINDER, f_rad, f_len, spec.ferrule_rgba)
         knuckle_mass = seg_mass * 0.05
         masses, collisions, visuals, positions, inertial_pos, parents, axes = [], [], [], [], [], [], []
         inertias = []

@@ -68,7 +68,7 @@ class CorrectPose(MotionSkill):
             raise SkillFailure(f"cannot reach the side camera's view: {exc.reason}") from None
         yield from self.sleep(0.1)
         frame = self.backend.capture("side")
-        if float(frame.image_rgb.mean()) < 2.0:
+        if frame.is_black:
             raise SkillFailure("the side camera returned a black frame")
         tcp = self.motion.kinematics.frame_pose(self.motion.commanded_q)
         try:

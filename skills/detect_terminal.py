@@ -23,7 +23,6 @@ from .base import Skill, SkillFailure
 from .perception.geometry import closest_point_to_rays, pixel_ray, project, terminal_pose
 
 DOWN = np.diag([1.0, -1.0, -1.0])  # a camera (or TCP) looking straight down, x along world x
-BLACK_LEVEL = 2.0  # mean pixel value below which a frame is black (camera_blackout)
 GATE_M = 0.025  # a detection counts for this wire within this of its nominal place (half the rack pitch)
 SETTLE_TICKS = 2  # let the arm settle before each picture
 
@@ -135,7 +134,7 @@ class DetectTerminal(Skill):
             for _ in range(SETTLE_TICKS):
                 yield
             frame = backend.capture("hand")
-            if float(frame.image_rgb.mean()) < BLACK_LEVEL:
+            if frame.is_black:
                 black += 1
                 continue
             uv_expected, depth = project(frame.K, frame.T_world_cam, expected[None, :])

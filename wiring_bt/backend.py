@@ -85,6 +85,9 @@ class GripperState:
     time_s: float
 
 
+BLACK_LEVEL = 2.0  # mean pixel value (0-255) below which a frame counts as black
+
+
 @dataclass(frozen=True)
 class CameraFrame:
     """One image with what is needed to project into it.
@@ -106,6 +109,11 @@ class CameraFrame:
     time_s: float
     depth_m: np.ndarray | None = None
     segmentation: np.ndarray | None = None
+
+    @property
+    def is_black(self) -> bool:
+        """Nothing in the picture (a camera that delivers black frames)."""
+        return float(self.image_rgb.mean()) < BLACK_LEVEL
 
 
 @dataclass(frozen=True)
