@@ -60,9 +60,7 @@ class CorrectPose(MotionSkill):
 
         try:
             if lift_m > 0:
-                up = self.motion.kinematics.frame_pose(self.motion.commanded_q)
-                up[2, 3] += lift_m
-                yield from self.follow(self.motion.move_linear(up, speed_m_s=0.08))
+                yield from self.move_by([0.0, 0.0, lift_m], speed_m_s=0.08)
             yield from self.follow(self.motion.move_to_pose(self.resolve_pose(view)))
         except Unreachable as exc:
             raise SkillFailure(f"cannot reach the side camera's view: {exc.reason}") from None
@@ -70,7 +68,7 @@ class CorrectPose(MotionSkill):
         frame = self.backend.capture("side")
         if frame.is_black:
             raise SkillFailure("the side camera returned a black frame")
-        tcp = self.motion.kinematics.frame_pose(self.motion.commanded_q)
+        tcp = self.tcp_now()
         try:
             measured = measure_in_gripper(frame, tcp)
         except NoTerminal as exc:

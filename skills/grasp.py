@@ -124,7 +124,5 @@ class VerifyGrasp(MotionSkill):
         # Undo: open first, then retract, so the wire stays on its rack.
         self.backend.command_gripper(0.02, 20.0)
         yield from self.sleep(0.4)
-        up = self.motion.kinematics.frame_pose(self.motion.commanded_q)
-        up[2, 3] += retract_m
-        yield from self.follow(self.motion.move_linear(up, speed_m_s=0.1))
+        yield from self.move_by([0.0, 0.0, retract_m], speed_m_s=0.1)
         raise SkillFailure(f"bad grasp: the tactile classifier gives P(good) = {p_good:.2f} < {threshold:g}")

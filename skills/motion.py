@@ -37,6 +37,18 @@ class MotionSkill(Skill):
         if self.motion is not None:
             self.motion.stop()
 
+    def tcp_now(self) -> np.ndarray:
+        """(4, 4) the TCP pose the executor last commanded."""
+        return self.motion.kinematics.frame_pose(self.motion.commanded_q)
+
+    def move_by(self, offset_m: Sequence[float], speed_m_s: float) -> Iterator[None]:
+        """A straight line from here by a world offset (use with ``yield from``).
+
+        Raises:
+            Unreachable: the line cannot be followed.
+        """
+        yield from self.follow(self.motion.move_linear(_offset(self.tcp_now(), offset_m), speed_m_s=speed_m_s))
+
     def resolve_pose(self, pose: Any) -> np.ndarray:
         """A (4, 4) TCP target from a scene name, a Pose, or a 4×4 nested list."""
         if isinstance(pose, str):
@@ -107,10 +119,8 @@ class MoveLinear(MotionSkill):
     def run(self, offset_m: list[float], pose: Any, speed_m_s: float) -> Iterator[None]:
         from wiring_bt.motion.kinematics import Unreachable
 
-        if pose is not None:
-            target = _offset(self.resolve_pose(pose), offset_m)
-        else:
-            target = _offset(self.motion.kinematics.frame_pose(self.motion.commanded_q), offset_m)
+        start = self.resolve_pose(pose) if pose is not None else self.tcp_now()
+        target = _offset(start, offset_m)
         try:
             handle = self.motion.move_linear(target, speed_m_s=speed_m_s)
         except Unreachable as exc:
