@@ -4,10 +4,12 @@ Backend protocol.
 Physics runs at a fixed step (1/300 s by default, 3 sub-steps per 10 ms tick). Only the wire
 being handled is simulated fully: the others sleep (Bullet skips them) until the gripper
 comes near. A grasp is held by friction between the pads, plus, once both pads touch the
-wire and the fingers have stopped, a grasp aid: one fixed constraint from the tactile pad
-to the wire link it holds, at the relative pose where the fingers really closed (so an
-off-centre or tilted grasp stays so) and no stronger than friction could hold (so a hard
-pull slips). Every PyBullet call names its client.
+wire and the fingers have stopped, a grasp aid: one constraint from the tactile pad to the
+wire link it holds, at the relative pose where the fingers really closed (so an off-centre
+or tilted grasp stays so), free along the pad's normal (the squeeze stays the fingers') and
+no stronger than friction could hold (so a hard pull slips). The tactile pad reads a wire
+as the contacts' total force laid along the wire's own axis under the pad (sim/tactile.py).
+Every PyBullet call names its client.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ from wiring_bt.robot import panda_urdf
 
 from .camera import CameraSpec, MountedCamera, black_frame, look_at
 from .scene import Scene, build_scene, load_scene_file, rot_x, rot_z, transform
-from .tactile import PadContact, TactileSensor, TactileSpec
+from .tactile import PadContact, TactileSensor, TactileSpec, line_contacts
 from .wire import Wire
 
 PAD_THICKNESS_M = 0.0025  # robot_models/panda: each pad stands this far off its finger face
@@ -50,7 +52,7 @@ ACTIVE_WIRE_CHECK_S = 0.05
 # a jerk-limited stop without ringing (tests/test_motion_skills.py).
 SERVO_POSITION_GAIN = 0.3
 SERVO_VELOCITY_GAIN = 1.0
-BAD_GRASP_SHIFT_M = 0.03  # bad_grasp short/long: the wire sits this far off along its axis
+BAD_GRASP_SHIFT_M = 0.028  # bad_grasp short/long: the wire sits this far off along its axis (short: 15 mm)
 BAD_GRASP_TILT_DEG = 35.0  # bad_grasp tilted: well beyond the ±20° admissible (thesis §2.6)
 RESTORE_AFTER_S = 0.3  # a wire released from a bad grasp lies back on its rack this soon
 
@@ -460,19 +462,46 @@ class PyBulletBackend:
         return _pq(state[4], state[5])
 
     def pad_contacts(self) -> list[PadContact]:
-        """Contacts on the tactile pad, in the pad frame (the sensor model's input)."""
+        """Contacts on the tactile pad, in the pad frame (the sensor model's input).
+
+        A wire's contact is the physics' total force laid along the wire's own axis under
+        the pad (:func:`sim.tactile.line_contacts`); anything else (a rack edge, a terminal
+        block) keeps the contact points PyBullet gives. A wire held between both pads sinks
+        into the layer by its own thickness there, so its gaps come from its radius alone:
+        the soft contacts let its axis lie up to ~0.1 mm off parallel to the pad, which a
+        real wire between two parallel pads cannot.
+        """
         pad = self.link_pose("tactile_pad")
         rotation, origin = pad[:3, :3], pad[:3, 3]
-        contacts = []
+        spec = self.tactile_sensor.spec
+        contacts: list[PadContact] = []
+        by_body: dict[int, list[tuple[np.ndarray, float, np.ndarray]]] = {}
         for c in self._pad_contacts(self.pad_link):
             position = rotation.T @ (np.array(c[5]) - origin)
             # Normal c[7] points from B (the object) to A (the pad): the force on the pad
             # is along +normal; friction acts on the pad along -direction × force.
             tangential = -(np.array(c[11]) * c[10] + np.array(c[13]) * c[12])
             shear = rotation.T @ tangential
-            contacts.append(
-                PadContact(np.array([position[0], position[2]]), float(c[9]), np.array([shear[0], shear[2]]))
-            )
+            by_body.setdefault(c[2], []).append((position, float(c[9]), np.array([shear[0], shear[2]])))
+        clamped = {c[2] for c in self._pad_contacts(self.right_pad_link)}
+        for body, points in by_body.items():
+            name = self._wire_by_body(body)
+            if name is not None:
+                axis, radii = self._wire(name).axis_samples(spec.line_step_m)
+                local = (axis - origin) @ rotation
+                if body in clamped:
+                    local[:, 1] = 0.0  # on the face: the gap is -radius
+                laid = line_contacts(
+                    spec,
+                    local,
+                    radii,
+                    sum(force for _, force, _ in points),
+                    sum(shear for _, _, shear in points),
+                )
+                if laid:
+                    contacts += laid
+                    continue
+            contacts += [PadContact(np.array([pos[0], pos[2]]), force, shear) for pos, force, shear in points]
         return contacts
 
     def tactile(self) -> TactileFrame:

@@ -345,6 +345,23 @@ class Wire:
         points.append(self.tip_position())
         return np.array(points)
 
+    def axis_samples(self, step_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """Points along the wire's axis about ``step_m`` apart, and its radius at each.
+
+        Returns:
+            ((n, 3) world points, (n,) radii m): the insulation's radius along the capsules,
+            the ferrule's along the ferrule. Each sample stands for ``step_m`` of wire.
+        """
+        nodes = self.centreline()
+        radii = [self.spec.radius_m] * (len(nodes) - 2) + [self.spec.ferrule_diameter_m / 2]
+        points, radius = [], []
+        for start, end, r in zip(nodes[:-1], nodes[1:], radii, strict=True):
+            count = max(1, round(float(np.linalg.norm(end - start)) / step_m))
+            t = (np.arange(count) + 0.5) / count
+            points.append(start + t[:, None] * (end - start))
+            radius.append(np.full(count, r))
+        return np.concatenate(points), np.concatenate(radius)
+
     def link_ids(self) -> list[int]:
         return [-1, *range(p.getNumJoints(self.body, physicsClientId=self.client))]
 

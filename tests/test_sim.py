@@ -12,7 +12,7 @@ import pytest
 from sim.backend import PyBulletBackend
 from sim.harness import World
 from sim.scene import load_scene_file
-from sim.tactile import PadContact, TactileSpec, taxel_pattern
+from sim.tactile import PadContact, TactileSpec, layer_loads, line_contacts, taxel_pattern
 from sim.wire import Wire, WireSpec, shape_rest_angles
 from tests.conftest import run_cli
 from wiring_bt.backend import BackendConfig
@@ -152,6 +152,28 @@ def test_pick_lift_hold_keeps_the_wire_in_the_fingers(world) -> None:
     assert frame.taxels_n.sum() > 0.5 and np.all(np.isfinite(frame.taxels_n))
 
 
+@pytest.mark.parametrize("wire", ["W1", "W2"])
+def test_a_grasp_straddling_the_ferrules_root_feels_different_from_a_good_one(world, wire) -> None:
+    def columns(back_m: float) -> np.ndarray:
+        # Close on the wire ``back_m`` from its tip (the named pose is 43 mm back).
+        w = world()
+        w.gripper(0.02, 20.0, 0.5)
+        grasp = w.backend.named_poses()[wire].matrix()
+        grasp[:3, 3] -= grasp[:3, 0] * (0.043 - back_m)  # TCP x points to the wire's root
+        grasp[2, 3] += 0.08
+        w.follow(w.motion.move_to_pose(grasp))
+        w.move_by([0, 0, -0.08])
+        w.gripper(0.0, 3.0)
+        return w.backend.tactile().taxels_n.reshape(4, 4).sum(axis=0)
+
+    good, short = columns(0.040), columns(0.015)
+    # The whole line bears in a good grasp; straddling, the ferrule's side (the pad's -x)
+    # bears and the insulation's barely does.
+    assert min(good[0], good[3]) / max(good[0], good[3]) > 0.85
+    assert short[3] / short[0] < 0.6
+    assert short.sum() == pytest.approx(good.sum(), rel=0.25)  # the same grip
+
+
 def test_pick_wire_demo_tree_lifts_the_ferrule_and_feels_it(tmp_path) -> None:
     log: list[dict] = []
 
@@ -218,6 +240,45 @@ def test_taxel_pattern_is_symmetric_under_normal_load_and_not_under_shear() -> N
     sheared = taxel_pattern(spec, [PadContact(centre, 3.0, np.array([1.0, 0.0]))])
     assert _asymmetry(sheared) > 0.1
     assert _asymmetry(taxel_pattern(spec, [PadContact(centre, 3.0, np.array([-1.0, 0.0]))])) < -0.1
+
+
+def test_the_layer_shares_a_load_by_how_deep_each_bit_sinks() -> None:
+    k = 1.2e6
+    lengths = np.full(4, 0.001)
+    even = layer_loads(np.zeros(4), lengths, 2.0, k)
+    np.testing.assert_allclose(even, 0.5)
+    # Two bits 0.3 mm further away: 2 N on the near 2 mm alone would sink them 0.83 mm, past
+    # the far bits, so all four bear, the far ones 0.3 mm less deep.
+    stepped = layer_loads(np.array([0.0, 0.0, 3e-4, 3e-4]), lengths, 2.0, k)
+    assert stepped.sum() == pytest.approx(2.0)
+    sink = (2.0 / k + 2 * 0.001 * 3e-4) / 0.004
+    np.testing.assert_allclose(stepped, k * 0.001 * np.maximum(0.0, sink - np.array([0, 0, 3e-4, 3e-4])))
+    # A light load stays on the near bits alone.
+    light = layer_loads(np.array([0.0, 0.0, 3e-4, 3e-4]), lengths, 0.2, k)
+    np.testing.assert_allclose(light, [0.1, 0.1, 0.0, 0.0])
+    assert not layer_loads(np.zeros(3), np.full(3, 0.001), 0.0, k).any()
+
+
+def test_a_wire_straddling_its_ferrules_root_loads_only_the_ferrules_side_of_the_pad() -> None:
+    spec = TactileSpec()
+    x = np.arange(-0.012, 0.012, spec.line_step_m) + spec.line_step_m / 2
+    # The wire across the pad along x at z = 0, touching the face (y = -radius); the
+    # ferrule (radius 1.3 mm) for x < 0.003, the insulation (1.0 mm) beyond.
+    radii = np.where(x < 0.003, 0.0013, 0.001)
+    line = np.column_stack([x, -np.full_like(x, 0.0013), np.zeros_like(x)])
+    contacts = line_contacts(spec, line, radii, 3.0, np.zeros(2))
+    assert sum(c.normal_n for c in contacts) == pytest.approx(3.0)
+    assert all(abs(c.position_m[0]) <= spec.half_size_m for c in contacts)  # only over the pad
+    # The ferrule sinks 0.3 mm deeper: per mm it bears several times what the insulation does.
+    on_ferrule = np.mean([c.normal_n for c in contacts if c.position_m[0] < 0.003])
+    on_insulation = np.mean([c.normal_n for c in contacts if c.position_m[0] > 0.003])
+    assert on_ferrule > 3 * on_insulation > 0
+    straddling = taxel_pattern(spec, contacts).reshape(4, 4)
+    whole = taxel_pattern(spec, line_contacts(spec, line, np.full_like(x, 0.0013), 3.0, np.zeros(2))).reshape(4, 4)
+    assert straddling[:, 3].sum() < 0.5 * whole[:, 3].sum()
+    assert straddling[:, 0].sum() > 1.2 * whole[:, 0].sum()
+    np.testing.assert_allclose(whole, whole[:, ::-1], atol=1e-9)
+    assert line_contacts(spec, line + np.array([0.0, 0.0, 0.02]), radii, 3.0, np.zeros(2)) == []  # not over the pad
 
 
 def test_the_simulated_pad_sees_a_press_symmetric_and_a_shear_asymmetric(world) -> None:
