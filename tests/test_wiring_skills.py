@@ -14,8 +14,9 @@ from skills.detect_terminal import view_path
 from skills.grasp import grasp_target
 from skills.learning.grasp_classifier import GraspClassifier, good_probability
 from skills.learning.grasp_data import GraspSample
-from skills.learning.train_grasp import fit, precision_recall_bad
+from skills.learning.train_grasp import fit, out_of_fold_good_probability, precision_recall_bad
 from skills.perception.side_view import admissible, measure_in_gripper
+from skills.perception.terminal_frame import NoTerminal
 
 
 def test_grasp_target_is_behind_the_tip_with_the_fingers_across_the_wire() -> None:
@@ -64,6 +65,28 @@ def test_the_side_camera_measures_a_grasped_wire() -> None:
         world.close()
 
 
+def test_a_terminal_hidden_by_the_fingers_is_not_found_on_the_hand() -> None:
+    # Grasped 15 mm from the tip, the ferrule barely shows past the fingers; the hand's
+    # tapered outline must not be taken for it.
+    world = World()
+    try:
+        world.gripper(0.02, 20.0, 0.5)
+        grasp = world.backend.named_poses()["W1"].matrix()
+        grasp[:3, 3] -= grasp[:3, 0] * 0.028  # TCP x points to the wire's root
+        above = grasp.copy()
+        above[2, 3] += 0.08
+        world.follow(world.motion.move_to_pose(above))
+        world.move_by([0, 0, -0.08])
+        world.gripper(0.0, 3.0)
+        world.move_by([0, 0, 0.05])
+        world.move_to(world.backend.named_poses()["inspection"].matrix())
+        world.wait(0.2)
+        with pytest.raises(NoTerminal):
+            measure_in_gripper(world.backend.capture("side"), world.backend.tcp_pose())
+    finally:
+        world.close()
+
+
 def test_the_classifier_learns_from_tiny_data() -> None:
     rng = np.random.default_rng(0)
     samples = []
@@ -78,3 +101,20 @@ def test_the_classifier_learns_from_tiny_data() -> None:
     assert figures["bad_grasp_precision"] == 1.0 and figures["bad_grasp_recall"] == 1.0
     assert isinstance(model, GraspClassifier)
     assert good_probability(model, samples[0].taxels_n)[0] > 0.5
+
+
+def test_out_of_fold_scores_come_from_models_that_never_saw_the_grasp() -> None:
+    rng = np.random.default_rng(1)
+    samples = []
+    for k in range(40):
+        good = k % 2 == 0
+        taxels = np.zeros(16)
+        taxels[[5, 6, 9, 10] if good else [0, 3, 12, 15]] = 0.8 + rng.uniform(0, 0.2, 4)
+        samples.append(GraspSample(taxels, good, 0.04, 0.0, "W1", "good" if good else "tilted"))
+    # One good grasp that feels exactly like a bad one: the models that never saw it call
+    # it bad, the rest stay right.
+    samples[10] = GraspSample(samples[11].taxels_n.copy(), True, 0.04, 0.0, "W1", "good")
+    unseen = out_of_fold_good_probability(samples, seed=0, epochs=300)
+    assert unseen.shape == (40,)
+    assert unseen[10] < 0.5
+    assert np.all(unseen[[k for k in range(0, 40, 2) if k != 10]] > 0.5)

@@ -21,6 +21,11 @@ from .terminal_frame import estimate_terminal_frame
 FINGER_HALF_WIDTH_M = 0.0087  # robot_models/panda: the finger's inner face is ±8.7 mm along TCP x
 MARGIN_M = 0.003  # start looking this far beyond the finger's edge
 REACH_M = 0.09  # look this far out along the wire (a terminal protrudes 2-7 cm)
+# The wire leaves the fingers from the grasp point: look only within this angle of the TCP's
+# -x, seen from the grasp point in the grasp plane. Wide enough for any tilt worth measuring
+# (the admissible ±20°, a bad grasp's 30-40°); it leaves out the hand's tapered sides, which
+# start about 70° off (without it a terminal hidden by the fingers was "found" on the hand).
+WEDGE_RAD = math.radians(55.0)
 
 
 @dataclass(frozen=True)
@@ -79,7 +84,9 @@ def measure_in_gripper(frame: CameraFrame, T_world_tcp: np.ndarray) -> WireInGri
         if abs(entry[0]) >= abs(entry[1])
         else ("bottom" if entry[1] > 0 else "top")
     )
-    terminal = estimate_terminal_frame(frame.image_rgb, uv[1], side_px, entry_side=entry_side)
+    terminal = estimate_terminal_frame(
+        frame.image_rgb, uv[1], side_px, entry_side=entry_side, keep=_wedge(frame, cam_T_tcp, depth)
+    )
     points_px = np.array([terminal.tip_px, terminal.tip_px - terminal.line_direction * 10.0])
     points_cam = back_project_at_depth(frame.K, points_px, depth)
     points_tcp = (np.linalg.inv(cam_T_tcp) @ np.column_stack([points_cam, np.ones(2)]).T).T[:, :3]
@@ -89,6 +96,20 @@ def measure_in_gripper(frame: CameraFrame, T_world_tcp: np.ndarray) -> WireInGri
     distance = float(np.hypot(tip[0], tip[2]))
     angle = math.atan2(float(axis[2]), float(-axis[0]))
     return WireInGripper(tip, axis, distance, angle)
+
+
+def _wedge(frame: CameraFrame, cam_T_tcp: np.ndarray, depth: float) -> np.ndarray:
+    """(H, W) bool: the pixels whose grasp-plane point lies beyond the finger's edge and
+    within ``WEDGE_RAD`` of the TCP's -x, seen from the grasp point."""
+    height, width = frame.image_rgb.shape[:2]
+    v, u = np.mgrid[0:height, 0:width]
+    pixels = np.column_stack([u.ravel(), v.ravel()]).astype(float)
+    points_cam = back_project_at_depth(frame.K, pixels, depth)
+    tcp_T_cam = np.linalg.inv(cam_T_tcp)
+    points_tcp = points_cam @ tcp_T_cam[:3, :3].T + tcp_T_cam[:3, 3]
+    out, across = -points_tcp[:, 0], points_tcp[:, 2]
+    inside = (out >= FINGER_HALF_WIDTH_M + MARGIN_M) & (np.abs(np.arctan2(across, out)) <= WEDGE_RAD)
+    return inside.reshape(height, width)
 
 
 def admissible(

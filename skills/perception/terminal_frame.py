@@ -42,7 +42,7 @@ Image coordinates are OpenCV's (u right, v down, the centre of ``image[v, u]`` a
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal, get_args
 
 import cv2
@@ -338,6 +338,7 @@ def estimate_terminal_frame(
     refine: bool = True,
     block_size_px: int | None = None,
     threshold: float | None = None,
+    keep: np.ndarray | None = None,
 ) -> TerminalFrame2D:
     """H_w = (y_w, θ_w) of the wire end in a detector's square region (Fig. 2.10, eq. 2.4).
 
@@ -364,6 +365,8 @@ def estimate_terminal_frame(
         refine: do the second pass.
         block_size_px: background block, see :func:`wire_mask`.
         threshold: wire colour distance, see :func:`wire_mask`.
+        keep: (H, W) bool, the pixels where the wire may be (others are never wire pixels):
+            the side camera leaves out the gripper's own outline.
 
     Returns:
         The terminal's 2D frame, full-image pixel coordinates.
@@ -377,6 +380,9 @@ def estimate_terminal_frame(
     if entry_side is not None and entry_side not in get_args(EntrySide):
         raise ValueError(f"entry_side must be one of left, right, top, bottom, got {entry_side!r}")
     wires = wire_mask(image_rgb, centre_px, side_px, block_size_px=block_size_px, threshold=threshold)
+    if keep is not None:
+        (u0, v0), (h, w) = wires.origin_px, wires.mask.shape
+        wires = replace(wires, mask=wires.mask & np.asarray(keep, dtype=bool)[v0 : v0 + h, u0 : u0 + w])
     v, u = np.nonzero(wires.mask)
     points = np.column_stack([u, v]).astype(float)
     min_pixels = max(MIN_PIXELS, round(MIN_PIXELS_PER_SIDE_PX * side_px))
