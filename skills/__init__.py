@@ -60,7 +60,7 @@ TRAINERS = (
         "self-labelled simulated grasps -> the 16-8-2 tactile MLP (thesis §2.5.3)",
         _lazy("skills.learning.train_grasp:train_grasp_classifier"),
         (
-            Param("grasps", "int", 240, "grasps to collect", minimum=8),
+            Param("grasps", "int", 480, "grasps to collect (a quarter held out)", minimum=8),
             Param("seed", "int", 0, "seed of the worlds and of training", minimum=0),
             Param("epochs", "int", 600, "training epochs", minimum=1),
             Param("out", "str", "", "weights file (default: the shipped grasp_classifier.pt)"),

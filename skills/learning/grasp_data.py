@@ -35,7 +35,12 @@ WIRES = ("W1", "W2", "W3", "W4")
 
 @dataclass(frozen=True)
 class GraspSample:
-    """One labelled grasp: taxels (16,) N, ĥ, and what was measured and intended."""
+    """One labelled grasp: taxels (16,) N, ĥ, and what was measured and intended.
+
+    ``distance_m`` and ``angle_rad`` are the side camera's d and m (NaN when it sees no
+    terminal beyond the fingers); ``intended_distance_m`` where the grasp was aimed, from
+    the true tip.
+    """
 
     taxels_n: np.ndarray
     good: bool
@@ -43,22 +48,31 @@ class GraspSample:
     angle_rad: float
     wire: str
     intended: str
+    intended_distance_m: float = float("nan")
 
 
-def _intent(rng: np.random.Generator) -> tuple[str, float, float]:
-    """(kind, distance from the tip m, tilt deg): mostly good grasps, some short, some tilted."""
-    roll = rng.random()
+def _intent(rng: np.random.Generator, kind: str | None = None) -> tuple[str, float, float]:
+    """(kind, distance from the tip m, tilt deg): mostly good grasps, some short, some tilted.
+
+    ``kind`` forces one: ``good``, ``short``, ``tilted``, or ``on_ferrule`` (pads on the
+    ferrule alone; never drawn at random, see below).
+    """
+    roll = rng.random() if kind is None else {"good": 0.0, "short": 0.6, "tilted": 0.9, "on_ferrule": 2.0}[kind]
     if roll < 0.5:
         return "good", rng.uniform(0.030, 0.047), rng.uniform(-8.0, 8.0)
     if roll < 0.75:
-        # The pads straddle the ferrule's root: some of the pad on copper. (Closer still, the
-        # pads sit on the ferrule alone and feel like a good grasp: bad_grasp avoids it.)
-        return "short", rng.uniform(0.010, 0.018), rng.uniform(-5.0, 5.0)
-    return "tilted", rng.uniform(0.032, 0.045), float(rng.choice([-1.0, 1.0]) * rng.uniform(28.0, 40.0))
+        # The pads straddle the ferrule's root: the ferrule, thicker than the insulation,
+        # bears on the tip-side part of the pad alone. (From 12 mm down to 8 mm the pads sit
+        # on the ferrule alone, a whole line across them as in a good grasp: a flat pad cannot
+        # tell, see benchmarks/detect.py; correct_pose's side camera still refuses it.)
+        return "short", rng.uniform(0.012, 0.018), rng.uniform(-5.0, 5.0)
+    if roll < 1.0:
+        return "tilted", rng.uniform(0.032, 0.045), float(rng.choice([-1.0, 1.0]) * rng.uniform(28.0, 40.0))
+    return "on_ferrule", rng.uniform(0.008, 0.012), rng.uniform(-5.0, 5.0)
 
 
-def collect_grasp(backend_factory: Callable[[BackendConfig], Any], seed: int) -> GraspSample:
-    """One grasp in a fresh world of seed ``seed``."""
+def collect_grasp(backend_factory: Callable[[BackendConfig], Any], seed: int, kind: str | None = None) -> GraspSample:
+    """One grasp in a fresh world of seed ``seed``, of a random kind unless ``kind`` is given."""
     rng = np.random.default_rng([seed, 0x6A5B])
     backend = backend_factory(BackendConfig(kind="pybullet", scene="switchgear", seed=seed))
     backend.start(FaultPlan())
@@ -66,7 +80,7 @@ def collect_grasp(backend_factory: Callable[[BackendConfig], Any], seed: int) ->
         robot = Driver(backend)
         wire = str(rng.choice(WIRES))
         truth = {t["wire"]: t for t in backend.labelling_truth()}[wire]
-        kind, distance, tilt = _intent(rng)
+        kind, distance, tilt = _intent(rng, kind)
         axis = truth["tip"] - truth["root"]
         pose = np.eye(4)
         pose[:3, 0] = axis / np.linalg.norm(axis)
@@ -94,6 +108,6 @@ def collect_grasp(backend_factory: Callable[[BackendConfig], Any], seed: int) ->
             d, m = measured.distance_m, measured.angle_rad
         except NoTerminal:
             good, d, m = False, float("nan"), float("nan")  # nothing beyond the fingers
-        return GraspSample(taxels, bool(good), d, m, wire, kind)
+        return GraspSample(taxels, bool(good), d, m, wire, kind, distance)
     finally:
         backend.close()

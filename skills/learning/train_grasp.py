@@ -22,22 +22,33 @@ from .grasp_data import GraspSample, collect_grasp
 
 HELD_OUT_SHARE = 0.25
 EPOCHS = 600
+FOLDS = 5
+GRASPS = 480  # thesis §2.5.3: "over 200"; twice that, so that the held-out quarter is 120
+# Adam's weight decay. Without it (1e-4) the MLP fits every training grasp with P(good) of
+# 0.001 or 0.999, ambiguous ones too, so the out-of-fold threshold falls to ~0.001 and
+# catches nothing; 3e-3 to 1e-2 give the same figures (5-fold on the training grasps), 2e-2
+# flattens the model to a constant.
+WEIGHT_DECAY = 5e-3
 CACHE_DIR = Path.home() / ".cache" / "wiring-bt"
 
 
-def _collect(seed: int) -> GraspSample:
+def _collect(job: tuple[int, str | None]) -> GraspSample:
     from wiring_bt.registry import default_registry
 
-    return collect_grasp(default_registry().backend("pybullet"), seed)
+    seed, kind = job
+    return collect_grasp(default_registry().backend("pybullet"), seed, kind)
 
 
-def collect_grasps(count: int, seed: int, workers: int = 2, progress: bool = True) -> list[GraspSample]:
-    """``count`` grasps, worlds ``seed * 100000 + k``, in ``workers`` processes."""
-    seeds = [seed * 100000 + k for k in range(count)]
+def collect_grasps(
+    count: int, seed: int, workers: int = 2, progress: bool = True, kind: str | None = None
+) -> list[GraspSample]:
+    """``count`` grasps, worlds ``seed * 100000 + k``, in ``workers`` processes; of random
+    kinds, or all of ``kind`` (see :func:`skills.learning.grasp_data.collect_grasp`)."""
+    jobs = [(seed * 100000 + k, kind) for k in range(count)]
     if workers <= 1:
-        return [_collect(s) for s in tqdm(seeds, desc="grasps", disable=not progress)]
+        return [_collect(job) for job in tqdm(jobs, desc="grasps", disable=not progress)]
     with multiprocessing.get_context("spawn").Pool(workers) as pool:
-        return list(tqdm(pool.imap(_collect, seeds), total=count, desc="grasps", disable=not progress))
+        return list(tqdm(pool.imap(_collect, jobs), total=count, desc="grasps", disable=not progress))
 
 
 def precision_recall_bad(model: GraspClassifier, samples: list[GraspSample], threshold: float) -> dict[str, float]:
@@ -75,7 +86,7 @@ def fit(samples: list[GraspSample], seed: int, epochs: int = EPOCHS) -> tuple[Gr
     y = torch.tensor([int(s.good) for s in samples])
     counts = torch.bincount(y, minlength=2).clamp(min=1).float()
     model = GraspClassifier()
-    optimiser = torch.optim.Adam(model.parameters(), lr=0.01, weight_decay=1e-4)
+    optimiser = torch.optim.Adam(model.parameters(), lr=0.01, weight_decay=WEIGHT_DECAY)
     loss_fn = torch.nn.CrossEntropyLoss(weight=counts.sum() / (2 * counts))
     losses = []
     for _ in range(epochs):
@@ -88,32 +99,51 @@ def fit(samples: list[GraspSample], seed: int, epochs: int = EPOCHS) -> tuple[Gr
     return model, losses
 
 
+def out_of_fold_good_probability(
+    samples: list[GraspSample], seed: int, epochs: int = EPOCHS, folds: int = FOLDS
+) -> np.ndarray:
+    """P(good) of each grasp from a model trained on the other folds (k-fold, grasp i in
+    fold i mod k): how the classifier judges grasps it has not seen."""
+    probability = np.zeros(len(samples))
+    for fold in range(folds):
+        rest = [s for i, s in enumerate(samples) if i % folds != fold]
+        mine = [i for i in range(len(samples)) if i % folds == fold]
+        model, _ = fit(rest, seed, epochs)
+        probability[mine] = good_probability(model, np.array([samples[i].taxels_n for i in mine]))
+    return probability
+
+
 def train_grasp_classifier(
-    grasps: int = 240, seed: int = 0, epochs: int = EPOCHS, out: str = "", workers: int = 2
+    grasps: int = GRASPS, seed: int = 0, epochs: int = EPOCHS, out: str = "", workers: int = 2
 ) -> dict[str, Any]:
     """Collect, train, evaluate, save. Returns the held-out figures.
 
-    The decision threshold is set on the training grasps so that no good grasp is called
-    bad (precision 1.0 on bad grasps, thesis §2.5.3: the classifiers "reach precision equal
-    to 1"): just below the lowest P(good) of a good training grasp, and at most 0.5.
+    The decision threshold is set so that no good grasp is called bad (precision 1.0 on
+    bad grasps, thesis §2.5.3: the classifiers "reach precision equal to 1"), judged on
+    grasps the model has not seen: 0.9 × the lowest out-of-fold P(good) of a good training
+    grasp (:func:`out_of_fold_good_probability`), at most 0.5. (The model itself, fitted on
+    all of them, calls every training grasp right; its own scores would say nothing.)
     """
     torch.set_num_threads(1)
     started = time.perf_counter()
-    cache = CACHE_DIR / f"grasps-{grasps}-s{seed}.npz"
+    cache = CACHE_DIR / f"grasps-{grasps}-s{seed}-{_sources_digest()}.npz"
     samples = _load(cache) if cache.exists() else None
     if samples is None:
         samples = collect_grasps(grasps, seed, workers)
         _save(cache, samples)
     split = round(len(samples) * (1 - HELD_OUT_SHARE))
     train, held_out = samples[:split], samples[split:]
+    unseen = out_of_fold_good_probability(train, seed, epochs)
+    good_unseen = [p for p, s in zip(unseen, train, strict=True) if s.good]
+    threshold = float(min(0.5, max(1e-4, min(good_unseen, default=0.5) * 0.9)))
     model, losses = fit(train, seed, epochs)
-    train_p = good_probability(model, np.array([s.taxels_n for s in train]))
-    good_p = [p for p, s in zip(train_p, train, strict=True) if s.good]
-    threshold = float(min(0.5, max(0.01, min(good_p, default=0.5) * 0.9)))
+    oof_bad = np.array([not s.good for s in train])
     figures = {
         "grasps": grasps,
         "seed": seed,
-        "threshold": round(threshold, 3),
+        "threshold": round(threshold, 4),
+        "threshold_from": f"{FOLDS}-fold out-of-fold P(good) of the good training grasps",
+        "out_of_fold_bad_grasp_recall": round(float(np.mean(unseen[oof_bad] < threshold)), 3) if oof_bad.any() else 1.0,
         "loss_first": round(losses[0], 4),
         "loss_last": round(losses[-1], 4),
         **{f"train_{k}": v for k, v in precision_recall_bad(model, train, threshold).items()},
@@ -126,6 +156,33 @@ def train_grasp_classifier(
     return figures
 
 
+def _sources_digest() -> str:
+    """A digest of what a grasp sample comes from: the world and its robot, the tactile
+    model, the grasp itself and the side camera's labelling. A change to any of them
+    collects afresh."""
+    import hashlib
+
+    import sim
+    from wiring_bt.robot import panda_urdf
+
+    from .. import perception
+
+    sim_dir, perception_dir = Path(sim.__file__).parent, Path(perception.__file__).parent
+    sources = [
+        *sorted(sim_dir.glob("*.py")),
+        *sorted((sim_dir / "scenes").glob("*.yaml")),
+        Path(__file__).parent / "grasp_data.py",
+        perception_dir / "side_view.py",
+        perception_dir / "terminal_frame.py",
+        perception_dir / "geometry.py",
+        Path(panda_urdf()),
+    ]
+    digest = hashlib.sha256()
+    for source in sources:
+        digest.update(source.read_bytes())
+    return digest.hexdigest()[:10]
+
+
 def _save(path: Path, samples: list[GraspSample]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     np.savez(
@@ -136,6 +193,7 @@ def _save(path: Path, samples: list[GraspSample]) -> None:
         angle=np.array([s.angle_rad for s in samples]),
         wire=np.array([s.wire for s in samples]),
         intended=np.array([s.intended for s in samples]),
+        intended_distance=np.array([s.intended_distance_m for s in samples]),
     )
 
 
@@ -143,14 +201,15 @@ def _load(path: Path) -> list[GraspSample] | None:
     try:
         data = np.load(path)
         return [
-            GraspSample(t, bool(g), float(d), float(a), str(w), str(i))
-            for t, g, d, a, w, i in zip(
+            GraspSample(t, bool(g), float(d), float(a), str(w), str(i), float(di))
+            for t, g, d, a, w, i, di in zip(
                 data["taxels"],
                 data["good"],
                 data["distance"],
                 data["angle"],
                 data["wire"],
                 data["intended"],
+                data["intended_distance"],
                 strict=True,
             )
         ]
