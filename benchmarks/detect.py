@@ -86,13 +86,22 @@ def detector_figures(images: int, seed: int) -> dict:
     return evaluate_detector(load_detector(), held_out.images, held_out.labels)
 
 
-def classifier_figures(grasps: int, seed: int) -> dict:
-    from skills.learning.grasp_classifier import load_classifier
-    from skills.learning.train_grasp import collect_grasps, metrics_of_shipped, precision_recall_bad
+def classifier_figures(grasps: int, on_ferrule: int, seed: int) -> dict:
+    """Precision and recall on ``grasps`` new grasps drawn as the training set's are, by kind;
+    and, apart, the share of ``on_ferrule`` grasps (pads wholly on the ferrule) that touch
+    catches, the band a flat pad cannot tell from a good grasp."""
+    from skills.learning.grasp_classifier import good_probability, load_classifier
+    from skills.learning.train_grasp import collect_grasps, metrics_of_shipped, precision_recall_bad, recall_by_kind
 
+    model, threshold = load_classifier(), metrics_of_shipped()["threshold"]
     samples = collect_grasps(grasps, seed, progress=False)
-    threshold = metrics_of_shipped()["threshold"]
-    return precision_recall_bad(load_classifier(), samples, threshold)
+    figures = precision_recall_bad(model, samples, threshold)
+    figures["recall_by_kind"] = recall_by_kind(model, samples, threshold)
+    band = collect_grasps(on_ferrule, seed + 1, progress=False, kind="on_ferrule") if on_ferrule else []
+    bad_band = [s for s in band if not s.good]
+    caught = good_probability(model, np.array([s.taxels_n for s in bad_band])) < threshold if bad_band else []
+    figures["on_ferrule"] = {"grasps": len(band), "bad": len(bad_band), "caught": int(np.sum(caught))}
+    return figures
 
 
 def main() -> None:
@@ -101,9 +110,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     if args.quick:
-        wires, views, paths, images, grasps = ["W1"], [2, 10], ["parallel"], 60, 8
+        wires, views, paths, images, grasps, on_ferrule = ["W1"], [2, 10], ["parallel"], 60, 8, 2
     else:
-        wires, views, paths, images, grasps = (
+        wires, views, paths, images, grasps, on_ferrule = (
             ["W1", "W2", "W3", "W4"],
             [2, 4, 6, 8, 10, 15, 20],
             [
@@ -111,11 +120,12 @@ def main() -> None:
                 "orthogonal",
             ],
             600,
-            60,
+            120,
+            20,
         )
     errors = position_errors(wires, views, paths, args.seed)
     detector = detector_figures(images, seed=1000 + args.seed)  # scenes never trained on
-    classifier = classifier_figures(grasps, seed=1000 + args.seed)
+    classifier = classifier_figures(grasps, on_ferrule, seed=1000 + args.seed)
 
     print(f"terminal tip position error (mm), median over {len(wires)} wires ({', '.join(wires)}), seed {args.seed}")
     print(f"{'views':>6}" + "".join(f"{path:>14}" for path in paths))
@@ -130,6 +140,12 @@ def main() -> None:
     print(
         f"  bad-grasp precision {classifier['bad_grasp_precision']:.3f}, recall {classifier['bad_grasp_recall']:.3f}"
         "   (target: precision 1.0, recall >= 0.9)"
+    )
+    print(f"  recall by kind of bad grasp: {classifier['recall_by_kind']}")
+    band = classifier["on_ferrule"]
+    print(
+        f"  pads wholly on the ferrule (8-12 mm from the tip, not in the set above): {band['caught']} of "
+        f"{band['bad']} bad ones caught by touch (left to correct_pose's side camera)"
     )
     ten = 10 if 10 in views else views[-1]
     print(
@@ -147,6 +163,8 @@ def main() -> None:
                 "wires": wires,
                 "held_out_images": detector["images"],
                 "held_out_grasps": classifier["samples"],
+                "bad_grasp_recall_by_kind": classifier["recall_by_kind"],
+                "on_ferrule_grasps": classifier["on_ferrule"],
                 "seed": args.seed,
             }
         )

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from sim.backend import PyBulletBackend
 from tests.conftest import REPO, run_cli
@@ -48,8 +49,11 @@ def test_a_clean_run_detects_grasps_and_corrects_every_wire(tmp_path) -> None:
     assert len(measured) == 3 and all(e["admissible"] for e in measured)
 
 
-def test_a_bad_grasp_is_caught_by_touch_and_retried(tree_file, tmp_path) -> None:
-    result, summary = run_one_wire(tree_file, tmp_path, inject=["bad_grasp:wire=W1,attempt=1"])
+@pytest.mark.parametrize("mode", ["", ",mode=short"], ids=["tilted", "short"])
+def test_a_bad_grasp_is_caught_by_touch_and_retried(tree_file, tmp_path, mode) -> None:
+    # tilted (the default): pitched 35° in the pads' plane; short: the pads straddle the
+    # ferrule's root, 15 mm from the tip.
+    result, summary = run_one_wire(tree_file, tmp_path, inject=[f"bad_grasp:wire=W1,attempt=1{mode}"])
     assert result.status == "SUCCESS", summary["reason"]
     (connection,) = summary["connections"]
     assert connection["status"] == "SUCCESS" and connection["attempts"] == 2
