@@ -142,6 +142,7 @@ def main() -> None:
         "   (target: precision 1.0, recall >= 0.9)"
     )
     print(f"  recall by kind of bad grasp: {classifier['recall_by_kind']}")
+    print(f"  of the grasps let through, {classifier['accepted_good_share']:.3f} are good")
     band = classifier["on_ferrule"]
     print(
         f"  pads wholly on the ferrule (8-12 mm from the tip, not in the set above): {band['caught']} of "
@@ -164,6 +165,7 @@ def main() -> None:
                 "held_out_images": detector["images"],
                 "held_out_grasps": classifier["samples"],
                 "bad_grasp_recall_by_kind": classifier["recall_by_kind"],
+                "accepted_good_share": round(classifier["accepted_good_share"], 3),
                 "on_ferrule_grasps": classifier["on_ferrule"],
                 "seed": args.seed,
             }

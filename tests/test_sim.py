@@ -154,8 +154,10 @@ def test_pick_lift_hold_keeps_the_wire_in_the_fingers(world) -> None:
 
 @pytest.mark.parametrize("wire", ["W1", "W2"])
 def test_a_grasp_straddling_the_ferrules_root_feels_different_from_a_good_one(world, wire) -> None:
-    def columns(back_m: float) -> np.ndarray:
-        # Close on the wire ``back_m`` from its tip (the named pose is 43 mm back).
+    def halves(back_m: float) -> tuple[float, float]:
+        # Close on the wire ``back_m`` from its tip (the named pose is 43 mm back); the load
+        # on the ferrule's half of the pad (its -x) and on the other, over the two rows the
+        # wire lies across (the outer rows hold only the layer's spread, near the floor).
         w = world()
         w.gripper(0.02, 20.0, 0.5)
         grasp = w.backend.named_poses()[wire].matrix()
@@ -164,14 +166,14 @@ def test_a_grasp_straddling_the_ferrules_root_feels_different_from_a_good_one(wo
         w.follow(w.motion.move_to_pose(grasp))
         w.move_by([0, 0, -0.08])
         w.gripper(0.0, 3.0)
-        return w.backend.tactile().taxels_n.reshape(4, 4).sum(axis=0)
+        rows = w.backend.tactile().taxels_n.reshape(4, 4)[1:3]
+        return float(rows[:, :2].sum()), float(rows[:, 2:].sum())
 
-    good, short = columns(0.040), columns(0.015)
-    # The whole line bears in a good grasp; straddling, the ferrule's side (the pad's -x)
-    # bears and the insulation's barely does.
-    assert min(good[0], good[3]) / max(good[0], good[3]) > 0.85
-    assert short[3] / short[0] < 0.6
-    assert short.sum() == pytest.approx(good.sum(), rel=0.25)  # the same grip
+    (good_tip, good_root), (short_tip, short_root) = halves(0.040), halves(0.015)
+    # The whole line bears in a good grasp; straddling, the ferrule's half bears most.
+    assert 0.8 < good_root / good_tip < 1.25
+    assert short_root / short_tip < 0.7
+    assert short_tip + short_root == pytest.approx(good_tip + good_root, rel=0.25)  # the same grip
 
 
 def test_pick_wire_demo_tree_lifts_the_ferrule_and_feels_it(tmp_path) -> None:

@@ -59,9 +59,12 @@ def precision_recall_bad(model: GraspClassifier, samples: list[GraspSample], thr
     tp = int(np.sum(predicted_bad & actual_bad))
     fp = int(np.sum(predicted_bad & ~actual_bad))
     fn = int(np.sum(~predicted_bad & actual_bad))
+    accepted = int(np.sum(~predicted_bad))
     return {
         "bad_grasp_precision": tp / (tp + fp) if tp + fp else 1.0,
         "bad_grasp_recall": tp / (tp + fn) if tp + fn else 1.0,
+        # Of the grasps let through, the share that really is good (what insertion gets).
+        "accepted_good_share": (accepted - fn) / accepted if accepted else 1.0,
         "samples": len(samples),
         "bad": int(actual_bad.sum()),
     }
@@ -128,7 +131,8 @@ def train_grasp_classifier(
     started = time.perf_counter()
     cache = CACHE_DIR / f"grasps-{grasps}-s{seed}-{_sources_digest()}.npz"
     samples = _load(cache) if cache.exists() else None
-    if samples is None:
+    collected = samples is None
+    if collected:
         samples = collect_grasps(grasps, seed, workers)
         _save(cache, samples)
     split = round(len(samples) * (1 - HELD_OUT_SHARE))
@@ -150,6 +154,7 @@ def train_grasp_classifier(
         **precision_recall_bad(model, held_out, threshold),
         "held_out_recall_by_kind": recall_by_kind(model, held_out, threshold),
         "seconds": round(time.perf_counter() - started, 1),
+        "grasps_from": "collected" if collected else f"cache {cache.name}",
     }
     target = Path(out) if out else WEIGHTS
     save_classifier(model, target, figures)
