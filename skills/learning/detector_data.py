@@ -501,13 +501,17 @@ def generate_dataset(
 
 
 def dataset_cache_path(images: int, seed: int, cache_dir: Path | None = None) -> Path:
-    """Where the dataset of (images, seed) is cached.
+    """Where the dataset of (images, seed) is cached: named by a digest of the world and of
+    this labelling (:mod:`skills.learning.cache`), so a simulator change regenerates it.
 
-    ``cache_dir`` defaults to ``$WIRING_BT_CACHE`` or ``~/.cache/wiring_bt``.
+    ``cache_dir`` defaults to :func:`skills.learning.cache.cache_dir`.
     """
-    if cache_dir is None:
-        cache_dir = Path(os.environ.get("WIRING_BT_CACHE", Path.home() / ".cache" / "wiring_bt"))
-    return Path(cache_dir) / f"detector_data_v{DATASET_VERSION}_n{images}_s{seed}.npz"
+    from . import cache
+
+    folder = Path(cache_dir) if cache_dir is not None else cache.cache_dir()
+    here = Path(__file__).parent
+    digest = cache.sources_digest([Path(__file__), here / "loop.py", here.parent / "perception" / "geometry.py"])
+    return folder / f"detector_data_v{DATASET_VERSION}_n{images}_s{seed}_{digest}.npz"
 
 
 def load_or_generate(
@@ -520,8 +524,7 @@ def load_or_generate(
 ) -> DetectorDataset:
     """The cached dataset of (images, seed), generated and cached first if missing.
 
-    The cache knows nothing of the simulator's version: pass ``fresh`` (regenerate and
-    overwrite) after a change to the scenes or the rendering.
+    ``fresh`` regenerates and overwrites it anyway.
     """
     path = dataset_cache_path(images, seed, cache_dir)
     if path.exists() and not fresh:

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from .cache import cache_dir, sources_digest
 from .grasp_classifier import WEIGHTS, GraspClassifier, good_probability, save_classifier
 from .grasp_data import GraspSample, collect_grasp
 
@@ -29,7 +30,6 @@ GRASPS = 480  # thesis §2.5.3: "over 200"; twice that, so that the held-out qua
 # catches nothing; 3e-3 to 1e-2 give the same figures (5-fold on the training grasps), 2e-2
 # flattens the model to a constant.
 WEIGHT_DECAY = 5e-3
-CACHE_DIR = Path.home() / ".cache" / "wiring-bt"
 
 
 def _collect(job: tuple[int, str | None]) -> GraspSample:
@@ -129,7 +129,7 @@ def train_grasp_classifier(
     """
     torch.set_num_threads(1)
     started = time.perf_counter()
-    cache = CACHE_DIR / f"grasps-{grasps}-s{seed}-{_sources_digest()}.npz"
+    cache = cache_dir() / f"grasps-{grasps}-s{seed}-{_sources_digest()}.npz"
     samples = _load(cache) if cache.exists() else None
     collected = samples is None
     if collected:
@@ -162,30 +162,24 @@ def train_grasp_classifier(
 
 
 def _sources_digest() -> str:
-    """A digest of what a grasp sample comes from: the world and its robot, the tactile
-    model, the grasp itself and the side camera's labelling. A change to any of them
-    collects afresh."""
-    import hashlib
-
-    import sim
-    from wiring_bt.robot import panda_urdf
+    """The cache's key: the world, the arm's motion, the grasp and the side camera's labelling."""
+    import wiring_bt.motion
 
     from .. import perception
 
-    sim_dir, perception_dir = Path(sim.__file__).parent, Path(perception.__file__).parent
-    sources = [
-        *sorted(sim_dir.glob("*.py")),
-        *sorted((sim_dir / "scenes").glob("*.yaml")),
-        Path(__file__).parent / "grasp_data.py",
-        perception_dir / "side_view.py",
-        perception_dir / "terminal_frame.py",
-        perception_dir / "geometry.py",
-        Path(panda_urdf()),
-    ]
-    digest = hashlib.sha256()
-    for source in sources:
-        digest.update(source.read_bytes())
-    return digest.hexdigest()[:10]
+    skills_dir, perception_dir = Path(__file__).parents[1], Path(perception.__file__).parent
+    motion_dir = Path(wiring_bt.motion.__file__).parent
+    return sources_digest(
+        [
+            skills_dir / "learning" / "grasp_data.py",
+            skills_dir / "grasp.py",
+            perception_dir / "side_view.py",
+            perception_dir / "terminal_frame.py",
+            perception_dir / "geometry.py",
+            motion_dir.parent / "drive.py",
+            *sorted(motion_dir.glob("*.py")),
+        ]
+    )
 
 
 def _save(path: Path, samples: list[GraspSample]) -> None:
