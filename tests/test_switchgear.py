@@ -105,3 +105,15 @@ def test_a_displaced_wire_is_found_and_grasped_where_it_really_lies(tree_file, t
     error = np.linalg.norm(np.array(detected["tip_m"]) - truth["tip"])
     assert error < 0.006  # found where it really lies ...
     assert np.linalg.norm(truth["tip"][:2] - truth["nominal"][:2]) > 0.008  # ... which is not where it should be
+
+
+def test_a_grasp_too_far_back_passes_touch_and_is_refused_by_the_side_camera(tree_file, tmp_path) -> None:
+    # Held 71 mm from the tip the pads feel a wire like any other; correct_pose's side
+    # camera measures it outside the admissible region and the connection fails safely.
+    result, summary = run_one_wire(tree_file, tmp_path, inject=["bad_grasp:wire=W1,mode=long"])
+    assert result.status == "FAILURE" and result.exit_code == 1
+    (connection,) = summary["connections"]
+    assert connection["status"] == "FAILURE" and connection["attempts"] == 1
+    assert "the terminal protrudes" in connection["failure_reason"]
+    assert "(at most 50 mm)" in connection["failure_reason"]
+    assert not [f for f in summary["failures"] if f["node"].endswith("verify_grasp")]
