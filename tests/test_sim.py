@@ -159,13 +159,7 @@ def test_a_grasp_straddling_the_ferrules_root_feels_different_from_a_good_one(wo
         # on the ferrule's half of the pad (its -x) and on the other, over the two rows the
         # wire lies across (the outer rows hold only the layer's spread, near the floor).
         w = world()
-        w.gripper(0.02, 20.0, 0.5)
-        grasp = w.backend.named_poses()[wire].matrix()
-        grasp[:3, 3] -= grasp[:3, 0] * (0.043 - back_m)  # TCP x points to the wire's root
-        grasp[2, 3] += 0.08
-        w.follow(w.motion.move_to_pose(grasp))
-        w.move_by([0, 0, -0.08])
-        w.gripper(0.0, 3.0)
+        w.pick(wire, lift_m=0.0, toward_tip_m=0.043 - back_m)
         rows = w.backend.tactile().taxels_n.reshape(4, 4)[1:3]
         return float(rows[:, :2].sum()), float(rows[:, 2:].sum())
 

@@ -70,15 +70,7 @@ def test_a_terminal_hidden_by_the_fingers_is_not_found_on_the_hand() -> None:
     # tapered outline must not be taken for it.
     world = World()
     try:
-        world.gripper(0.02, 20.0, 0.5)
-        grasp = world.backend.named_poses()["W1"].matrix()
-        grasp[:3, 3] -= grasp[:3, 0] * 0.028  # TCP x points to the wire's root
-        above = grasp.copy()
-        above[2, 3] += 0.08
-        world.follow(world.motion.move_to_pose(above))
-        world.move_by([0, 0, -0.08])
-        world.gripper(0.0, 3.0)
-        world.move_by([0, 0, 0.05])
+        world.pick("W1", lift_m=0.05, toward_tip_m=0.028)
         world.move_to(world.backend.named_poses()["inspection"].matrix())
         world.wait(0.2)
         with pytest.raises(NoTerminal):
@@ -87,14 +79,20 @@ def test_a_terminal_hidden_by_the_fingers_is_not_found_on_the_hand() -> None:
         world.close()
 
 
-def test_the_classifier_learns_from_tiny_data() -> None:
-    rng = np.random.default_rng(0)
+def _tiny_grasps(seed: int) -> list[GraspSample]:
+    """40 grasps, even ones good (a central blob), odd ones bad (the corners)."""
+    rng = np.random.default_rng(seed)
     samples = []
     for k in range(40):
         good = k % 2 == 0
         taxels = np.zeros(16)
         taxels[[5, 6, 9, 10] if good else [0, 3, 12, 15]] = 0.8 + rng.uniform(0, 0.2, 4)
         samples.append(GraspSample(taxels, good, 0.04, 0.0, "W1", "good" if good else "tilted"))
+    return samples
+
+
+def test_the_classifier_learns_from_tiny_data() -> None:
+    samples = _tiny_grasps(0)
     model, losses = fit(samples, seed=0, epochs=300)
     assert losses[-1] < 0.5 * losses[0]
     figures = precision_recall_bad(model, samples, 0.5)
@@ -104,13 +102,7 @@ def test_the_classifier_learns_from_tiny_data() -> None:
 
 
 def test_out_of_fold_scores_come_from_models_that_never_saw_the_grasp() -> None:
-    rng = np.random.default_rng(1)
-    samples = []
-    for k in range(40):
-        good = k % 2 == 0
-        taxels = np.zeros(16)
-        taxels[[5, 6, 9, 10] if good else [0, 3, 12, 15]] = 0.8 + rng.uniform(0, 0.2, 4)
-        samples.append(GraspSample(taxels, good, 0.04, 0.0, "W1", "good" if good else "tilted"))
+    samples = _tiny_grasps(1)
     # One good grasp that feels exactly like a bad one: the models that never saw it call
     # it bad, the rest stay right.
     samples[10] = GraspSample(samples[11].taxels_n.copy(), True, 0.04, 0.0, "W1", "good")
