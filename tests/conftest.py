@@ -16,7 +16,7 @@ import pytest
 from skills.base import Skill, SkillFailure
 from wiring_bt import nodes
 from wiring_bt.backend import BackendConfig, GripperState, JointState, NullBackend, TactileFrame, Wrench
-from wiring_bt.faults import FaultPlan
+from wiring_bt.faults import FaultPlan, Scope
 from wiring_bt.registry import Param, Registry, load_plugins
 
 REPO = Path(__file__).resolve().parents[1]
@@ -41,6 +41,9 @@ class ScriptedBackend(NullBackend):
     def start(self, faults: FaultPlan) -> None:
         self.faults = faults
         self.calls.append(("start", faults))
+
+    def on_scope(self, scope: Scope) -> None:
+        self.calls.append(("on_scope", scope))
 
     def command_joints(self, positions_rad: np.ndarray) -> None:
         self.calls.append(("command_joints", positions_rad))

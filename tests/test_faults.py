@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from wiring_bt.errors import UserError
-from wiring_bt.faults import FAULTS, parse_fault, parse_plan
+from wiring_bt.faults import FAULTS, Scope, parse_fault, parse_plan
 
 DESIGN_FAULTS = {
     "bad_grasp",
@@ -34,10 +34,13 @@ def test_values_are_typed() -> None:
 
 def test_wire_and_attempt_limit_a_fault() -> None:
     plan = parse_plan(["bad_grasp:wire=W1,attempt=1", "camera_blackout:camera=hand"])
-    assert len(plan.active("bad_grasp", wire="W1", attempt=1)) == 1
-    assert plan.active("bad_grasp", wire="W1", attempt=2) == []
-    assert plan.active("bad_grasp", wire="W2", attempt=1) == []
-    assert len(plan.active("camera_blackout", wire="W9", attempt=7)) == 1
+    assert len(plan.active("bad_grasp", Scope(wire="W1", attempt=1))) == 1
+    assert plan.active("bad_grasp", Scope(wire="W1", attempt=2)) == []
+    assert plan.active("bad_grasp", Scope(wire="W2", attempt=1)) == []
+    assert plan.active("bad_grasp", Scope(attempt=1)) == [], "a wire= limit needs that wire in scope"
+    assert len(plan.active("bad_grasp", Scope(wire="W1"))) == 1, "no retry: the one try is attempt 1"
+    assert len(plan.active("bad_grasp", Scope(wire="W2", attempt=2), wire="W1", attempt=1)) == 1
+    assert len(plan.active("camera_blackout", Scope(wire="W9", attempt=7))) == 1
     assert plan.as_list() == [
         {"name": "bad_grasp", "wire": "W1", "attempt": 1},
         {"name": "camera_blackout", "camera": "hand"},
@@ -58,6 +61,15 @@ def test_wire_and_attempt_limit_a_fault() -> None:
         ("wire_bent:shape", "expected k=v, got 'shape'"),
         ("grasp_slip:mm=1,mm=2", "key 'mm' given twice"),
         ("rope_tangle:wire=W1", "fault 'rope_tangle' has no key 'wire' (accepted: no keys)"),
+        ("terminal_displaced:mm=nan", "terminal_displaced.mm: expected a finite number, got 'nan'"),
+        ("terminal_displaced:mm=1e9", "terminal_displaced.mm: 1000000000.0 is above the maximum 30"),
+        ("grasp_slip:mm=inf", "expected a finite number"),
+        ("terminal_displaced:attempt=1", "shapes the world as the scene is built, so it cannot be limited to one try"),
+        ("hole_misaligned:attempt=2", "cannot be limited to one try"),
+        ("hole_misaligned:wire=W2", "fault 'hole_misaligned' has no key 'wire' (accepted: terminal, mm, deg)"),
+        ("hole_misaligned:mm=0", "would leave the hole where it is"),
+        ("wire_bent:attempt=1", "cannot be limited to one try"),
+        ("unreachable_target:attempt=1", "cannot be limited to one try"),
     ],
 )
 def test_bad_fault_specs_name_what_is_wrong(spec: str, message: str) -> None:

@@ -14,6 +14,7 @@ import pytest
 
 from tests.conftest import REPO, ScriptedBackend, run_cli
 from wiring_bt.errors import UserError
+from wiring_bt.faults import Scope
 from wiring_bt.runner import Runner, RunOptions, prepare
 
 RUN_FILES = {"summary.json", "events.jsonl", "snapshots.txt", "tree.dot"}
@@ -104,12 +105,52 @@ def test_an_exception_leaves_a_complete_record_and_a_safe_robot(tree_file, regis
 def test_faults_reach_the_backend_and_the_summary(tree_file, registry, tmp_path) -> None:
     path = tree_file("version: 1\nroot: {scripted: {running: 1}}\n")
     result = run_in_process(path, registry, tmp_path, backend="scripted", inject=["bad_grasp:wire=W1,attempt=1"])
-    assert result.summary["faults"] == [{"name": "bad_grasp", "wire": "W1", "attempt": 1}]
+    assert result.summary["faults"] == [{"name": "bad_grasp", "wire": "W1", "attempt": 1, "acted": 0}]
     plan = ScriptedBackend.instances[-1].faults
-    assert [f.name for f in plan.active("bad_grasp", wire="W1", attempt=1)] == ["bad_grasp"]
-    assert plan.active("bad_grasp", wire="W2", attempt=1) == []
+    assert [f.name for f in plan.active("bad_grasp", Scope(wire="W1", attempt=1))] == ["bad_grasp"]
+    assert plan.active("bad_grasp", Scope(wire="W2", attempt=1)) == []
     injected = [e for e in events_of(result.run_dir) if e["event"] == "fault.injected"]
     assert injected[0]["fault"] == "bad_grasp:wire=W1,attempt=1"
+
+
+def test_the_backend_is_told_each_for_each_item_and_retry_attempt(tree_file, registry, tmp_path) -> None:
+    path = tree_file(
+        """
+        version: 1
+        blackboard:
+          netlist: [{wire: W1, terminal: X1.1}, {wire: W2, terminal: X1.2}]
+        root:
+          sequence:
+            children:
+              - for_each:
+                  items: "{netlist}"
+                  as: connection
+                  child:
+                    retry:
+                      attempts: 3
+                      as: attempt
+                      child:
+                        sequence:
+                          children:
+                            - scripted: {running: 1}
+                            - check: {key: attempt, equals: 2}
+              - scripted: {running: 1}
+        """
+    )
+    result = run_in_process(path, registry, tmp_path, backend="scripted")
+    assert result.status == "SUCCESS"
+    scopes = [args for call, args in ScriptedBackend.instances[-1].calls if call == "on_scope"]
+    assert scopes == [
+        Scope("W1", "X1.1", None),
+        Scope("W1", "X1.1", 1),
+        Scope("W1", "X1.1", 2),
+        Scope("W1", "X1.1", None),
+        Scope("W2", "X1.2", None),
+        Scope("W2", "X1.2", 1),
+        Scope("W2", "X1.2", 2),
+        Scope("W2", "X1.2", None),
+        Scope(),
+    ]
 
 
 def test_a_fault_the_backend_cannot_apply_is_an_error(tree_file, registry) -> None:

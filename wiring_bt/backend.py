@@ -17,7 +17,7 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 import numpy as np
 
 from .errors import BackendError, UserError
-from .faults import FaultPlan
+from .faults import FaultPlan, Scope
 
 
 @dataclass(frozen=True)
@@ -184,6 +184,14 @@ class Backend(Protocol):
 
     def close(self) -> None: ...
 
+    def on_scope(self, scope: Scope) -> None:
+        """Where the tree is now (for_each item, retry attempt): faults honour ``wire=``,
+        ``terminal=`` and ``attempt=`` by it. The runner calls it on every change."""
+
+    def take_events(self) -> list[tuple[str, dict[str, Any]]]:
+        """What the world did of itself since the last call (``fault.acted`` with the fault
+        and what it did, ...); the runner logs them after every step."""
+
 
 @runtime_checkable
 class RobotBackend(Backend, Protocol):
@@ -241,3 +249,9 @@ class NullBackend:
 
     def close(self) -> None:
         return None
+
+    def on_scope(self, scope: Scope) -> None:
+        return None
+
+    def take_events(self) -> list[tuple[str, dict[str, Any]]]:
+        return []

@@ -3,10 +3,12 @@ and, for skills, the backend and the motion layer."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol
 
 from .blackboard import Blackboard
+from .faults import Scope
 
 if TYPE_CHECKING:
     from .backend import Backend
@@ -50,6 +52,41 @@ class NullEvents:
         return None
 
 
+class ScopeStack:
+    """The scope the tree is in, kept by the nodes that open one (``for_each`` sets the
+    item's wire and terminal, ``retry`` its attempt) and handed to listeners (the runner
+    passes it to the backend, DESIGN §6) each time it changes. The innermost opener wins.
+    """
+
+    def __init__(self) -> None:
+        self._layers: dict[int, dict[str, Any]] = {}
+        self._current = Scope()
+        self.listeners: list[Callable[[Scope], None]] = []
+
+    @property
+    def current(self) -> Scope:
+        return self._current
+
+    def set(self, owner: object, **fields: Any) -> None:
+        """Open or update ``owner``'s layer (it stays innermost where it was opened)."""
+        self._layers.setdefault(id(owner), {}).update(fields)
+        self._changed()
+
+    def clear(self, owner: object) -> None:
+        if self._layers.pop(id(owner), None) is not None:
+            self._changed()
+
+    def _changed(self) -> None:
+        merged: dict[str, Any] = {}
+        for layer in self._layers.values():
+            merged.update(layer)
+        scope = Scope(**merged)
+        if scope != self._current:
+            self._current = scope
+            for listener in self.listeners:
+                listener(scope)
+
+
 @dataclass
 class RunContext:
     """Shared state of one run, handed to every node through ``setup(context=...)``.
@@ -62,6 +99,7 @@ class RunContext:
         faults: the injected fault plan.
         motion: the motion layer (kinematics, trajectories), where the backend has a robot.
         resources: anything else skills share (loaded models, ...), by name.
+        scope: where the tree is (the current for_each item, the innermost retry attempt).
     """
 
     clock: Clock = field(default_factory=Clock)
@@ -71,3 +109,4 @@ class RunContext:
     faults: FaultPlan | None = None
     motion: Any = None
     resources: dict[str, Any] = field(default_factory=dict)
+    scope: ScopeStack = field(default_factory=ScopeStack)

@@ -303,6 +303,10 @@ class Retry(py_trees.decorators.Retry):
         self.attempt = attempt
         if self.as_key:
             self.context.blackboard.set(self.as_key, attempt)
+        self.context.scope.set(self, attempt=attempt)
+
+    def terminate(self, new_status: Status) -> None:
+        self.context.scope.clear(self)
 
     def update(self) -> Status:
         status = super().update()
@@ -394,7 +398,11 @@ class ForEach(py_trees.decorators.Decorator):
 
     def _select(self, index: int) -> None:
         self.index = index
-        self.context.blackboard.set(self.as_key, self.items[index])
+        item = self.items[index]
+        self.context.blackboard.set(self.as_key, item)
+        if isinstance(item, Mapping):  # a netlist row names the wire and terminal faults may be limited to
+            fields = {k: str(item[k]) for k in ("wire", "terminal") if item.get(k) is not None}
+            self.context.scope.set(self, wire=fields.get("wire"), terminal=fields.get("terminal"))
         self.context.events.emit(
             "for_each.item",
             node_path=self.node_path,
@@ -436,6 +444,7 @@ class ForEach(py_trees.decorators.Decorator):
         return Status.SUCCESS
 
     def terminate(self, new_status: Status) -> None:
+        self.context.scope.clear(self)
         if new_status == Status.INVALID and self.status == Status.RUNNING and self.items:
             self._record("HALTED", "halted before it finished")
             for index in range(self.index + 1, len(self.items)):

@@ -30,7 +30,7 @@ from .blackboard import Blackboard
 from .build import WiringTree, build_tree
 from .context import TIME_EPS_S, Clock, RunContext
 from .errors import NodeError, UserError
-from .faults import FaultPlan, parse_plan
+from .faults import FaultPlan, Scope, parse_plan
 from .nodes import failure_reason_of
 from .record import RunRecord, default_run_dir
 from .registry import Registry, default_registry
@@ -109,6 +109,8 @@ def prepare(tree_path: str | Path, options: RunOptions, registry: Registry | Non
         seed=options.seed if options.seed is not None else spec.backend.get("seed", 0),
         gui=options.gui,
         realtime=options.realtime,
+        # randomize: false asks for the nominal cell (the scene file's own key, overridden)
+        options={"randomize": spec.backend["randomize"]} if "randomize" in spec.backend else {},
     )
     period_s = float(spec.backend.get("period_s", DEFAULT_PERIOD_S))
     return Prepared(spec, build_tree(spec, registry), config, plan, period_s, registry)
@@ -146,6 +148,7 @@ class Runner:
         self._nodes = list(self.tree.nodes())
         self._last: dict[Any, Status] = {}
         self.motion: Any = None
+        self._fault_acts: dict[str, int] = {}
 
     def run(self, backend_factory: Any = None) -> RunResult:
         prepared, options = self.prepared, self.options
@@ -179,6 +182,8 @@ class Runner:
                 backend.start(prepared.plan)
                 for fault in prepared.plan.faults:
                     events.emit("fault.injected", fault=str(fault), **fault.params)
+                context.scope.listeners.append(self._scope_listener(backend))
+                self._drain(backend)  # scene-time faults act as the world is built
                 context.motion = self.motion = make_motion(backend, self.clock.period_s)
                 self.tree.setup(context)
                 status, reason = self._loop(backend, interrupted, wall0)
@@ -214,7 +219,7 @@ class Runner:
             "sim_time_s": round(self.clock.now_s, 6),
             "wall_time_s": round(time.perf_counter() - wall0, 4),
             "ticks": self.clock.ticks + 1,
-            "faults": prepared.plan.as_list(),
+            "faults": [{**f.as_dict(), "acted": self._fault_acts.get(str(f), 0)} for f in prepared.plan.faults],
             "failures": events.failures,
             "failures_total": events.failures_total,
             "started_utc": started_utc,
@@ -245,10 +250,34 @@ class Runner:
                 self.motion.update(self.clock.now_s)
             backend.step(period)
             self.clock.advance()
+            self._drain(backend)
             if self.options.realtime:
                 lag = self.clock.now_s - (time.perf_counter() - wall0)
                 if lag > 0:
                     time.sleep(lag)
+
+    def _scope_listener(self, backend: Backend) -> Any:
+        """Tell the backend, and the log, each time the tree enters another item or try."""
+        on_scope = getattr(backend, "on_scope", None)
+        events = self.record.events
+
+        def listener(scope: Scope) -> None:
+            events.emit("scope", wire=scope.wire, terminal=scope.terminal, attempt=scope.attempt, level="debug")
+            if on_scope is not None:
+                on_scope(scope)
+
+        return listener
+
+    def _drain(self, backend: Backend) -> None:
+        """Log what the world reports of itself (a fault acting, ...), counting each fault's acts."""
+        take = getattr(backend, "take_events", None)
+        if take is None:
+            return
+        for name, fields in take():
+            if name == "fault.acted":
+                key = fields.get("fault", "")
+                self._fault_acts[key] = self._fault_acts.get(key, 0) + 1
+            self.record.events.emit(name, **fields)
 
     def _observe(self) -> None:
         """Log each status change and snapshot the tree when anything changed."""
@@ -283,6 +312,7 @@ class Runner:
             motion.update(self.clock.now_s)
             backend.step(self.clock.period_s)
             self.clock.advance()
+            self._drain(backend)
         self.record.events.emit("run.braked", stopped=not motion.busy)
 
     def _shut_down(self, backend: Backend, status: str) -> None:

@@ -100,6 +100,7 @@ def tree_schema(registry: Registry | None = None) -> dict[str, Any]:
                     "scene": {"type": "string"},
                     "seed": {"type": "integer", "minimum": 0},
                     "period_s": {"type": "number", "minimum": 1e-4, "maximum": 1.0},
+                    "randomize": {"type": "boolean", "description": "false: the nominal cell (no drawn placement)"},
                 },
                 "additionalProperties": False,
                 "propertyNames": {"enum": list(BACKEND_KEYS)},

@@ -16,11 +16,11 @@ from typing import Any
 from .blackboard import KEY_RE, references
 from .errors import Location, Problem, TreeError, did_you_mean
 from .registry import UNSET, NodeType, Registry, default_registry
-from .yamlloc import LocDict, LocList, load_yaml
+from .yamlloc import LocDict, LocList, load_yaml, plain
 
 FORMAT_VERSION = 1
 TOP_LEVEL_KEYS = ("version", "name", "description", "backend", "blackboard", "root", "subtrees", "include")
-BACKEND_KEYS = ("kind", "scene", "seed", "period_s")
+BACKEND_KEYS = ("kind", "scene", "seed", "period_s", "randomize")
 # Keys every node accepts besides its declared params (DESIGN §3).
 STRUCTURAL_KEYS = {"composite": ("name", "children"), "decorator": ("name", "child"), "leaf": ("name",)}
 
@@ -388,6 +388,8 @@ def _check_backend(parser: _Parser, doc: LocDict, registry: Registry, override: 
                     )
                 elif key in ("kind", "scene") and not isinstance(value, str):
                     parser.problem(loc, f"backend.{key}: expected a string, got {_short(value)}")
+                elif key == "randomize" and not isinstance(value, bool):
+                    parser.problem(loc, f"backend.randomize: expected true or false, got {_short(value)}")
                 elif key == "seed" and (not isinstance(value, int) or isinstance(value, bool) or value < 0):
                     parser.problem(loc, f"backend.seed: expected a whole number >= 0, got {_short(value)}")
                 elif key == "period_s" and (
@@ -484,10 +486,4 @@ def _check_robot(parser: _Parser, spec: TreeSpec, registry: Registry) -> None:
         parser.problem(node.loc, f"skill '{node.type}' needs a robot; backend '{kind}' has none")
 
 
-def _plain(value: Any) -> Any:
-    """YAML data with the location wrappers removed."""
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_plain(v) for v in value]
-    return value
+_plain = plain

@@ -120,3 +120,12 @@ def load_yaml(path: Path, display_name: str | None = None) -> tuple[Any, list[Pr
     finally:
         loader.dispose()
     return document, loader.problems
+
+
+def plain(value: Any) -> Any:
+    """YAML data with the location wrappers removed."""
+    if isinstance(value, dict):
+        return {k: plain(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [plain(v) for v in value]
+    return value
