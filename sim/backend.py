@@ -34,11 +34,12 @@ from wiring_bt.backend import (
     Wrench,
 )
 from wiring_bt.errors import BackendError, UserError
-from wiring_bt.faults import FaultPlan
+from wiring_bt.faults import Fault, FaultPlan, Scope
 from wiring_bt.robot import panda_urdf
 
 from .camera import CameraSpec, MountedCamera, black_frame, look_at
-from .scene import Scene, build_scene, load_scene_file, rot_x, rot_z, transform
+from .faults import APPROACH_LIFT_M, APPROACH_RAMP_S, FaultEffects, approach_error, check_plan, partial
+from .scene import Draw, Scene, build_scene, load_scene_file, rot_x, rot_z, transform
 from .tactile import PadContact, TactileSensor, TactileSpec, line_contacts
 from .wire import Wire
 
@@ -46,15 +47,13 @@ PAD_THICKNESS_M = 0.0025  # robot_models/panda: each pad stands this far off its
 FINGER_MAX_M = 0.04  # panda_finger_joint limit
 ARM_EFFORT_NM = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)  # URDF effort limits
 GRASP_FRICTION = 1.0  # pad × wire friction coefficient (URDF pads and WireSpec: 1.0 × 0.8 ≈ 0.8-1)
+MIN_OPEN_M = 0.005  # a gripper command at least this wide opens (for a grasp, or to let go)
 WAKE_DISTANCE_M = 0.08  # a sleeping wire wakes when the TCP comes this close
 ACTIVE_WIRE_CHECK_S = 0.05
 # Joint servo (PyBullet POSITION_CONTROL gains), tuned so the measured joint velocity follows
 # a jerk-limited stop without ringing (tests/test_motion_skills.py).
 SERVO_POSITION_GAIN = 0.3
 SERVO_VELOCITY_GAIN = 1.0
-BAD_GRASP_SHIFT_M = 0.028  # bad_grasp short/long: the wire sits this far off along its axis (short: 15 mm)
-BAD_GRASP_TILT_DEG = 35.0  # bad_grasp tilted: well beyond the ±20° admissible (thesis §2.6)
-RESTORE_AFTER_S = 0.3  # a wire released from a bad grasp lies back on its rack this soon
 
 
 @dataclass
@@ -65,13 +64,52 @@ class _GraspAid:
     pivot_child: np.ndarray  # (3,) the pad's centre of mass in the wire link's inertial frame
     orientation_child: tuple[float, float, float, float]
     slip_left_m: float = 0.0
-    slip_axis: np.ndarray | None = None
+    slip_total_m: float = 0.0
+    slip_fault: Fault | None = None  # grasp_slip, reported once the slide is done
 
 
-def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
-    axis = axis / np.linalg.norm(axis)
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * k @ k
+@dataclass
+class _ApproachError:
+    """A bad grasp's approach error: the arm drifts off its commanded TCP by ``offset``
+    (grown over APPROACH_RAMP_S as it approaches) and the fingers close there; the error
+    fades once the wire is lifted clear of the rack (the wire, held off, comes along: the
+    grasp stays bad) or once the fingers open again (nothing was lifted)."""
+
+    fault: Fault
+    started_s: float
+    q: np.ndarray | None = None
+    closed: bool = False
+    closed_z: float = 0.0  # the TCP's height where the fingers closed
+    fading: bool = False
+    fade_from_s: float = 0.0
+    fade_start_share: float = 1.0
+
+    @property
+    def mode(self) -> str:
+        return str(self.fault.get("mode", "tilted"))
+
+    @property
+    def offset(self) -> np.ndarray:
+        return approach_error(self.mode)
+
+    def share(self, now_s: float) -> float:
+        if self.fading:
+            return max(0.0, self.fade_start_share - (now_s - self.fade_from_s) / APPROACH_RAMP_S)
+        return min(1.0, (now_s - self.started_s) / APPROACH_RAMP_S)
+
+    def fade(self, now_s: float) -> None:
+        if not self.fading:
+            self.fade_start_share, self.fade_from_s, self.fading = self.share(now_s), now_s, True
+
+
+def _rotation_vector(rotation: np.ndarray) -> np.ndarray:
+    """Axis × angle (3,) of a rotation matrix."""
+    angle = math.acos(max(-1.0, min(1.0, (np.trace(rotation) - 1) / 2)))
+    if angle < 1e-9:
+        return np.zeros(3)
+    r = rotation
+    axis = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]) / (2 * math.sin(angle))
+    return axis * angle
 
 
 def _pq(position: Any, quaternion: Any) -> np.ndarray:
@@ -104,8 +142,9 @@ class PyBulletBackend:
 
     def __init__(self, config: BackendConfig):
         self.config = config
-        self.scene_name = config.scene or self.default_scene
-        self.scene_config = load_scene_file(self.scene_name)  # UserError for an unknown scene
+        # A preset's name or a scene file's path (UserError, with file:line:col, if bad).
+        self.scene_config = load_scene_file(config.scene or self.default_scene)
+        self.scene_name = str(self.scene_config.get("kind", self.scene_config["name"]))
         physics = self.scene_config.get("physics", {})
         self.time_step_s = float(physics.get("time_step", 1 / 300))
         self.solver_iterations = int(physics.get("solver_iterations", 50))
@@ -119,16 +158,16 @@ class PyBulletBackend:
         self.period_s = 0.01  # the runner's period, learnt from step()
         self._started = False
         self.faults = FaultPlan()
+        self.effects = FaultEffects(self.faults, np.random.default_rng([config.seed, 0xFA17]))
+        self._kinematics: Any = None  # Pinocchio, for a bad grasp's approach error (made when needed)
         self.scene: Scene | None = None
 
     # life cycle ---------------------------------------------------------------------------
     def start(self, faults: FaultPlan) -> None:
-        if self.scene_name == "reshape" and faults.names() - {"rope_tangle", "camera_blackout"}:
-            bad = ", ".join(sorted(faults.names() - {"rope_tangle", "camera_blackout"}))
-            raise UserError(f"scene 'reshape' has no wires or terminals: cannot apply {bad}")
-        if self.scene_name != "reshape" and "rope_tangle" in faults.names():
-            raise UserError(f"scene '{self.scene_name}' has no rope: rope_tangle needs --scene reshape")
+        check_plan(faults, self.scene_config)  # UserError: a fault this scene gives nothing to act on
         self.faults = faults
+        # The faults draw from their own stream: injecting one moves only what it names.
+        self.effects = FaultEffects(faults, np.random.default_rng([self.config.seed, 0xFA17]))
         c = self.client
         p.resetSimulation(physicsClientId=c)
         p.setGravity(0, 0, -9.81, physicsClientId=c)
@@ -136,10 +175,14 @@ class PyBulletBackend:
         p.setPhysicsEngineParameter(numSolverIterations=self.solver_iterations, physicsClientId=c)
         if self.config.gui:
             p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=c)
-        randomize = bool(self.config.options.get("randomize", False))
-        self.scene = scene = build_scene(c, self.scene_name, self.config.seed, faults, randomize=randomize)
-        self._light_rng = np.random.default_rng([self.config.seed, 0x11]) if randomize else None
-        self._task: tuple[str | None, int | None] = (None, None)
+        options = self.config.options
+        draw = Draw(
+            placement=bool(options.get("randomize", self.scene_config.get("randomize", True))),
+            appearance=bool(options.get("domain_randomization", False)),
+        )
+        self.draw = draw
+        self.scene = scene = build_scene(c, self.scene_config, self.config.seed, self.effects, draw)
+        self._light_rng = np.random.default_rng([self.config.seed, 0x11]) if draw.placement else None
         self._hand_captures = 0
         robot = scene.robot
         self.robot = robot
@@ -159,8 +202,7 @@ class PyBulletBackend:
         self.pad_link, self.right_pad_link = robot.links["tactile_pad"], robot.links["right_pad"]
         self.tactile_sensor = TactileSensor(TactileSpec(), self.rng)
         self._grasp: _GraspAid | None = None
-        self._restore_after_release: tuple | None = None
-        self._pending_restore: tuple | None = None
+        self._approach: _ApproachError | None = None
         self._stopped_since: float | None = None
         self._awake: set[str] = set()
         self._next_wake_check = 0.0
@@ -196,18 +238,16 @@ class PyBulletBackend:
             # The servo interpolates between setpoints, as a real controller does, so
             # the joints see a ramp rather than a step every tick.
             fraction = (k + 1) / substeps
-            self._drive_arm(start + (goal - start) * fraction)
+            self._drive_arm(self._with_approach_error(start + (goal - start) * fraction))
             self._apply_slip()
             p.stepSimulation(physicsClientId=c)
             self._time_s += self.time_step_s
         self._arm_previous = goal.copy()
         self._update_grasp_aid()
-        if self._pending_restore is not None and self._time_s >= self._pending_restore[3]:
-            name, root, rest, _ = self._pending_restore
-            self._pending_restore = None
-            wire = self._wire(name)
-            wire.set_rest_shape(rest)
-            wire.place(root)
+        if self._grasp is not None and self._grasp.slip_fault is not None and self._grasp.slip_left_m <= 0:
+            aid = self._grasp
+            self.effects.acted(aid.slip_fault, f"{aid.wire} slid {1000 * aid.slip_total_m:.1f} mm in the fingers")
+            aid.slip_fault = None
         for name in self._awake:
             self._wire(name).update_plasticity()
         if self.scene is not None and self.scene.rope is not None:
@@ -223,6 +263,7 @@ class PyBulletBackend:
         """Hold the arm where it is (zero velocity) and keep the gripper as it is."""
         if not self._started:
             return
+        self._approach = None  # held where it really is: the error is in the target now
         states = p.getJointStates(self.robot.body, self.robot.arm_joints, physicsClientId=self.client)
         self._arm_target = np.array([s[0] for s in states])
         self._arm_previous = self._arm_target.copy()
@@ -277,15 +318,23 @@ class PyBulletBackend:
         closing = finger < self._finger_target - 1e-4
         opening = finger > self._finger_target + 1e-4
         self._finger_target, self._finger_force = finger, float(force_n)
+        approach = self._approach
+        grasping = closing and width_m < MIN_OPEN_M  # closing on something (not just narrowing)
         if closing:
             self.tactile_sensor.new_grasp()
-            self._apply_bad_grasp()
+        if grasping and approach is not None and not approach.closed:
+            approach.closed, approach.closed_z = True, float(self.tcp_pose()[2, 3])
+            self.effects.acted(approach.fault, f"the fingers close {approach.mode}, off the admissible region")
+        if width_m >= MIN_OPEN_M and approach is not None and approach.closed:
+            approach.fade(self._time_s)  # let go: the arm comes back to where it is told
+        elif width_m >= MIN_OPEN_M and self._grasp is None and approach is None:
+            # Fingers opened for a grasp to come: a bad_grasp in this scope makes the arm
+            # drift off its commanded TCP as it approaches, so the fingers close off.
+            fault = self.effects.bad_grasp()
+            if fault is not None:
+                self._approach = _ApproachError(fault, self._time_s)
         if opening and self._grasp is not None:
             self._release()
-        if opening and self._restore_after_release is not None:
-            name, root, rest = self._restore_after_release
-            self._restore_after_release = None
-            self._pending_restore = (name, root, rest, self._time_s + RESTORE_AFTER_S)
         self._drive_fingers()
 
     def gripper_state(self) -> GripperState:
@@ -376,9 +425,10 @@ class PyBulletBackend:
         # No stronger than the friction of both pads could hold.
         p.changeConstraint(constraint, maxForce=2 * GRASP_FRICTION * self._finger_force, physicsClientId=self.client)
         self._grasp = _GraspAid(name, link, constraint, np.array(pad_in_link[0]), pad_in_link[1])
-        attempt_slip = self.faults.active("grasp_slip", wire=name)
-        if attempt_slip:
-            self._grasp.slip_left_m = attempt_slip[0].get("mm", 8.0) / 1000
+        slip = self.effects.slip_m(name)
+        if slip is not None:
+            self._grasp.slip_fault, self._grasp.slip_left_m = slip
+            self._grasp.slip_total_m = slip[1]
         self._set_asleep(name, False)
 
     def _apply_slip(self) -> None:
@@ -505,11 +555,15 @@ class PyBulletBackend:
         return contacts
 
     def tactile(self) -> TactileFrame:
-        for fault in self.faults.active("tactile_dropout", wire=self.grasped_wire):
-            if self._time_s >= fault.get("after_s", 0.0):
-                if fault.get("mode", "silent") == "nan":
-                    return TactileFrame(np.full(16, np.nan), self._time_s, valid=False)
-                return self.tactile_sensor.latest  # no new samples: a stale frame
+        fault = self.effects.tactile_dropout(self.grasped_wire, self._time_s)
+        if fault is not None:
+            mode = fault.get("mode", "silent")
+            self.effects.acted(
+                fault, f"the tactile pad {'answers NaN' if mode == 'nan' else 'sends nothing new'}", once=True
+            )
+            if mode == "nan":
+                return TactileFrame(np.full(16, np.nan), self._time_s, valid=False)
+            return self.tactile_sensor.latest  # no new samples: a stale frame
         return self.tactile_sensor.sample(self.pad_contacts(), self._time_s)
 
     def reset_tactile_offsets(self) -> None:
@@ -546,14 +600,15 @@ class PyBulletBackend:
         light = None
         if self._light_rng is not None:  # domain randomisation: the light comes from anywhere above
             light = [*self._light_rng.uniform(-1, 1, 2), self._light_rng.uniform(0.3, 1.0)]
-        wire, attempt = self._task
         hidden = []
+        wire = self.effects.scope.wire
         if camera == "hand":
             self._hand_captures += 1
             wires = self.scene.wires if self.scene is not None else {}
-            for fault in self.faults.active("detection_miss", wire=wire, attempt=attempt):
-                if self._hand_captures <= fault.get("views", 1) and wire in wires:
-                    hidden.append(wires[wire].wire)
+            missing = self.effects.hidden_in_view(self._hand_captures)
+            if missing is not None and wire in wires:
+                hidden.append(wires[wire].wire)
+                self.effects.acted(missing, f"{wire} hidden from hand-camera view {self._hand_captures}")
         for wire_model in hidden:  # the terminal is not visible in this view
             p.changeVisualShape(
                 wire_model.body, wire_model.ferrule_link, rgbaColor=[0, 0, 0, 0], physicsClientId=self.client
@@ -574,62 +629,59 @@ class PyBulletBackend:
                     rgbaColor=list(wire_model.spec.ferrule_rgba),
                     physicsClientId=self.client,
                 )
-        for fault in self.faults.active("camera_blackout", wire=wire, attempt=attempt):
-            if fault.get("camera", "hand") == camera:
-                return black_frame(frame)
+        blackout = self.effects.blackout(camera)
+        if blackout is not None:
+            self.effects.acted(blackout, f"the {camera} camera sends black frames", once=True)
+            return black_frame(frame)
         return frame
 
     def camera_names(self) -> list[str]:
         return sorted(self._cameras)
 
     # what the robot is doing (the world uses it to aim faults) ----------------------------
-    def set_task_context(self, wire: str | None, attempt: int | None) -> None:
-        """Skills say which wire and which try they work on, so ``wire=`` and ``attempt=``
-        limits of the fault plan apply to the right moment. Each new context restarts the
-        count of hand-camera views (``detection_miss:views=k`` hides the first k)."""
-        if (wire, attempt) != self._task:
+    def on_scope(self, scope: Scope) -> None:
+        """The runner's word of where the tree is (DESIGN §6): faults' ``wire=``,
+        ``terminal=`` and ``attempt=`` limits match it. A new wire or try restarts the count
+        of hand-camera views (``detection_miss:views=k`` hides the first k)."""
+        old = self.effects.scope
+        if (scope.wire, scope.attempt) != (old.wire, old.attempt):
             self._hand_captures = 0
-        self._task = (wire, attempt)
+        self.effects.scope = scope
 
-    def perturb_wire(self, name: str, shift_m: float = 0.0, tilt_deg: float = 0.0) -> None:
-        """Move a wire along its axis (+ towards its root) and pitch it about the TCP in the
-        pads' plane: what a bad grasp meets, and what grasp-data collection samples."""
-        assert self.scene is not None
-        wire = self.scene.wires[name].wire
-        root = wire.root_pose()
-        moved = root.copy()
-        moved[:3, 3] = root[:3, 3] - root[:3, 0] * shift_m
-        if tilt_deg:
-            tcp = self.tcp_pose()
-            turn = _axis_angle(tcp[:3, 1], math.radians(tilt_deg))
-            moved[:3, :3] = turn @ moved[:3, :3]
-            moved[:3, 3] = tcp[:3, 3] + turn @ (moved[:3, 3] - tcp[:3, 3])
-        self._set_asleep(name, False)
-        wire.place(moved)
+    def take_events(self) -> list[tuple[str, dict[str, Any]]]:
+        return self.effects.take_events()
 
-    def _apply_bad_grasp(self) -> None:
-        """bad_grasp: as the fingers close, the wire sits off the admissible region."""
-        wire_name, attempt = self._task
-        if self.scene is None or wire_name not in self.scene.wires:
-            return
-        faults = self.faults.active("bad_grasp", wire=wire_name, attempt=attempt)
-        if not faults:
-            return
-        wire = self.scene.wires[wire_name].wire
-        tcp = self.tcp_pose()[:3, 3]
-        if np.min(np.linalg.norm(wire.centreline() - tcp, axis=1)) > 0.03:
-            return  # not closing on this wire
-        mode = faults[0].get("mode", "tilted")
-        # Released, the wire lies back where it was: the fault is how the grasp closed, and a
-        # real wire caught askew springs back onto its rack (modelled, not simulated: the
-        # teleported wire would otherwise fall off the rack and end the retry's chance).
-        self._restore_after_release = (wire_name, wire.root_pose(), wire.rest.copy())
-        # tilted (the default): the wire pitches about the grasp point, in the pads' plane;
-        # short: the fingers land on the ferrule, little protrudes; long: far back.
-        if mode == "tilted":
-            self.perturb_wire(wire_name, tilt_deg=BAD_GRASP_TILT_DEG)
-        else:
-            self.perturb_wire(wire_name, shift_m=BAD_GRASP_SHIFT_M if mode == "short" else -BAD_GRASP_SHIFT_M)
+    def _with_approach_error(self, q: np.ndarray) -> np.ndarray:
+        """The joint target that puts the TCP where a bad grasp's approach error says: the
+        commanded TCP times the error's share grown so far. A few damped least-squares
+        steps from the last such target each sub-step, so the target moves continuously
+        (no teleport: the servo drives the arm there)."""
+        approach = self._approach
+        if approach is None:
+            return q
+        if approach.closed and not approach.fading and self.tcp_pose()[2, 3] > approach.closed_z + APPROACH_LIFT_M:
+            # Lifted clear of the rack: the arm comes back to its commanded pose, and the
+            # wire, held where the fingers closed, comes with it (off in the fingers).
+            approach.fade(self._time_s)
+        share = approach.share(self._time_s)
+        if share <= 0 and approach.fading:
+            self._approach = None
+            return q
+        if self._kinematics is None:
+            from wiring_bt.motion.kinematics import Kinematics
+
+            self._kinematics = Kinematics(self.robot_urdf)
+        kin = self._kinematics
+        target = kin.frame_pose(q) @ partial(approach.offset, share)
+        solution = q.copy() if approach.q is None else approach.q.copy()
+        for _ in range(3):
+            now = kin.frame_pose(solution)
+            error = np.concatenate([target[:3, 3] - now[:3, 3], _rotation_vector(target[:3, :3] @ now[:3, :3].T)])
+            jacobian = kin.frame_jacobian(solution)
+            step = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + 1e-6 * np.eye(6), error)
+            solution = solution + step
+        approach.q = solution
+        return solution
 
     # ground truth for self-labelling (the thesis measured it once by touching) ------------
     def labelling_truth(self) -> list[dict[str, Any]]:
@@ -651,6 +703,34 @@ class PyBulletBackend:
             )
         return truth
 
+    def true_grasp_pose(self, name: str) -> np.ndarray:
+        """The TCP pose grasping wire ``name`` where it really lies (the nominal grasp of
+        :meth:`named_poses` on the true root): for experiments and data collection, never
+        for a tree, which must detect the wire."""
+        assert self.scene is not None
+        slot = self.scene.wires[name]
+        back = self.scene_config.get("rack", {}).get("grasp_back", 0.025)
+        # From the ferrule as it lies (a set free end is not where a straight one would be):
+        # a straight wire's root pose that puts its ferrule there.
+        ferrule = slot.wire.ferrule_pose()
+        root = ferrule.copy()
+        root[:3, 3] -= ferrule[:3, 0] * slot.spec.segments * slot.spec.segment_length_m
+        return self._grasp_and_ferrule(root, slot.spec, back)[0]
+
+    @staticmethod
+    def _grasp_and_ferrule(root: np.ndarray, spec: Any, grasp_back_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """From a wire's root pose: the TCP grasp pose ``grasp_back_m`` behind the ferrule
+        and the ferrule's root-end pose (x out of the tip)."""
+        axis = root[:3, 0]
+        ferrule_root = root[:3, 3] + axis * spec.segments * spec.segment_length_m
+        grasp = ferrule_root - axis * grasp_back_m
+        # Level, by the axis's heading alone: a round wire's roll about its own axis (free
+        # on the rack) says nothing about how to grasp it.
+        heading = rot_z(math.atan2(axis[1], axis[0]))
+        # TCP z down, x along the wire towards its root: the fingers close across the
+        # wire, and the wrist stays near its home turn (the wires point at the robot).
+        return transform(heading @ rot_z(math.pi) @ rot_x(math.pi), grasp), transform(heading, ferrule_root)
+
     def reset_arm(self, q: np.ndarray) -> None:
         """Teleport the arm (data collection only; a run moves through the motion layer)."""
         for joint, angle in zip(self.robot.arm_joints, q, strict=True):
@@ -658,6 +738,7 @@ class PyBulletBackend:
         self._arm_target = np.array(q, dtype=float)
         self._arm_previous = self._arm_target.copy()
         self._arm_velocity = np.zeros(7)
+        self._approach = None
         self._drive_arm()
 
     # what a tree may know ------------------------------------------------------------------
@@ -671,14 +752,9 @@ class PyBulletBackend:
         poses: dict[str, Pose] = {}
         rack = self.scene_config.get("rack", {})
         for name, slot in self.scene.wires.items():
-            root = slot.nominal_root
-            axis = root[:3, 0]
-            ferrule_root = root[:3, 3] + axis * slot.spec.segments * slot.spec.segment_length_m
-            grasp = ferrule_root - axis * rack.get("grasp_back", 0.025)
-            # TCP z down, x along the wire towards its root: the fingers close across the
-            # wire, and the wrist stays near its home turn (the wires point at the robot).
-            poses[name] = Pose.from_matrix(transform(root[:3, :3] @ rot_z(math.pi) @ rot_x(math.pi), grasp))
-            poses[f"{name}.ferrule"] = Pose.from_matrix(transform(root[:3, :3], ferrule_root))
+            grasp, ferrule_root = self._grasp_and_ferrule(slot.nominal_root, slot.spec, rack.get("grasp_back", 0.025))
+            poses[name] = Pose.from_matrix(grasp)
+            poses[f"{name}.ferrule"] = Pose.from_matrix(ferrule_root)
         for name, terminal in self.scene.terminals.items():
             poses[name] = Pose.from_matrix(terminal.nominal)
         inspection = self.scene_config.get("inspection")

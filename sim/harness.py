@@ -29,10 +29,11 @@ class World(Driver):
         super().__init__(backend)
 
     def pick(self, wire: str = "W1", force_n: float = 3.0, lift_m: float = 0.10, toward_tip_m: float = 0.0) -> None:
-        """Open, go over the wire's nominal grasp pose (43 mm behind the tip), or
-        ``toward_tip_m`` nearer the tip, descend, close, lift (if lift_m > 0)."""
+        """Open, go over the wire's grasp pose (43 mm behind the tip) where it really lies
+        (the truth: this is an experiment, not a tree), or ``toward_tip_m`` nearer the tip,
+        descend, close, lift (if lift_m > 0)."""
         self.gripper(0.02, 20.0, 0.5)
-        above = self.backend.named_poses()[wire].matrix()
+        above = self.backend.true_grasp_pose(wire)
         above[:3, 3] -= above[:3, 0] * toward_tip_m  # TCP x points to the wire's root
         above[2, 3] += 0.08
         self.follow(self.motion.move_to_pose(above))

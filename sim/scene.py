@@ -11,13 +11,14 @@ from typing import Any
 
 import numpy as np
 import pybullet as p
-import yaml
 
-from wiring_bt.errors import UserError, did_you_mean
-from wiring_bt.faults import FaultPlan
+from wiring_bt.errors import Location, Problem, TreeError, UserError, did_you_mean
 from wiring_bt.robot import PANDA_ARM_JOINTS, PANDA_FINGER_JOINTS, panda_urdf
+from wiring_bt.spec import display_path
+from wiring_bt.yamlloc import LocDict, LocList, load_yaml, plain
 
-from .wire import Wire, WireSpec, bad_crimped, shape_rest_angles
+from .faults import FaultEffects
+from .wire import Wire, WireSpec, bad_crimped, natural_set, shape_rest_angles
 
 SCENES_DIR = Path(__file__).resolve().parent / "scenes"
 
@@ -26,17 +27,159 @@ def scene_names() -> list[str]:
     return sorted(path.stem for path in SCENES_DIR.glob("*.yaml"))
 
 
-def load_scene_file(name: str) -> dict[str, Any]:
-    """The preset called ``name``.
+# What a scene file may say (DESIGN §7): section -> key -> (type, shape). A number list is
+# ("vector", n). Unknown sections and keys are errors, so a typo never silently does nothing.
+_NUM, _INT, _STR, _BOOL = "number", "integer", "string", "bool"
+_SCHEMA: dict[str, Any] = {
+    "name": _STR,
+    "description": _STR,
+    "kind": _STR,
+    "randomize": _BOOL,
+    "robot": {"home_rad": ("vector", 7)},
+    "table": {"size": ("vector", 3)},
+    "rack": {
+        "center": ("vector", 3),
+        "size": ("vector", 3),
+        "overhang": _NUM,
+        "pitch": _NUM,
+        "grasp_back": _NUM,
+        "uncertainty": {"along_mm": _NUM, "across_mm": _NUM, "yaw_deg": _NUM, "set_deg": _NUM},
+    },
+    "wires": [{"name": _STR, "diameter": _NUM, "colour": ("vector", 3), "ferrule": _STR}],
+    "din_rail": {
+        "name": _STR,
+        "first_hole": ("vector", 3),
+        "pitch": _NUM,
+        "blocks": _INT,
+        "hole_size": _NUM,
+        "hole_depth": _NUM,
+        "uncertainty": {"mm": _NUM, "deg": _NUM},
+    },
+    "rope": {
+        "start": ("vector", 3),
+        "direction_deg": _NUM,
+        "diameter": _NUM,
+        "segments": _INT,
+        "segment_length": _NUM,
+        "colour": ("vector", 3),
+    },
+    "cameras": (
+        "cameras",
+        {
+            "width": _INT,
+            "height": _INT,
+            "fov_y": _NUM,
+            "eye": ("vector", 3),
+            "target": ("vector", 3),
+            "up": ("vector", 3),
+        },
+    ),
+    "inspection": {"tcp": ("vector", 3)},
+    "physics": {"time_step": _NUM, "solver_iterations": _INT},
+}
+_REQUIRED = {
+    "switchgear": ("name", "robot", "table", "rack", "wires", "din_rail", "cameras"),
+    "reshape": ("name", "robot", "table", "rope", "cameras"),
+}
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _check(value: Any, rule: Any, where: Location, problems: list[Problem], what: str) -> None:
+    if isinstance(rule, dict):
+        if not isinstance(value, dict):
+            problems.append(Problem(where, f"{what}: expected a mapping"))
+            return
+        for key, item in value.items():
+            loc = value.key_locs.get(key, where) if isinstance(value, LocDict) else where
+            if key not in rule:
+                hint = did_you_mean(str(key), rule)
+                problems.append(Problem(loc, f"{what}: unknown key '{key}'{hint} (keys: {', '.join(rule)})"))
+                continue
+            vloc = value.value_locs.get(key, loc) if isinstance(value, LocDict) else loc
+            _check(item, rule[key], vloc, problems, f"{what}.{key}" if what else str(key))
+    elif isinstance(rule, list):
+        if not isinstance(value, list) or not value:
+            problems.append(Problem(where, f"{what}: expected a non-empty list"))
+            return
+        names: set[str] = set()
+        for index, item in enumerate(value):
+            loc = value.item_locs[index] if isinstance(value, LocList) else where
+            _check(item, rule[0], loc, problems, f"{what}[{index + 1}]")
+            name = item.get("name") if isinstance(item, dict) else None
+            if name is None:
+                problems.append(Problem(loc, f"{what}[{index + 1}]: needs a name"))
+            elif name in names:
+                problems.append(Problem(loc, f"{what}: '{name}' is named twice"))
+            names.add(name)
+    elif isinstance(rule, tuple) and rule[0] == "vector":
+        if not isinstance(value, list) or len(value) != rule[1] or not all(_is_number(v) for v in value):
+            problems.append(Problem(where, f"{what}: expected {rule[1]} finite numbers"))
+    elif isinstance(rule, tuple) and rule[0] == "cameras":
+        if not isinstance(value, dict):
+            problems.append(Problem(where, f"{what}: expected a mapping of camera names"))
+            return
+        for name, camera in value.items():
+            loc = value.value_locs.get(name, where) if isinstance(value, LocDict) else where
+            _check(camera, rule[1], loc, problems, f"{what}.{name}")
+    elif rule == _NUM and not _is_number(value):
+        problems.append(Problem(where, f"{what}: expected a finite number, got {value!r}"))
+    elif rule == _INT and (not isinstance(value, int) or isinstance(value, bool) or value < 1):
+        problems.append(Problem(where, f"{what}: expected a positive integer, got {value!r}"))
+    elif rule == _STR and not isinstance(value, str):
+        problems.append(Problem(where, f"{what}: expected a string, got {value!r}"))
+    elif rule == _BOOL and not isinstance(value, bool):
+        problems.append(Problem(where, f"{what}: expected true or false, got {value!r}"))
+
+
+def validate_scene(document: Any, file: str) -> list[Problem]:
+    """Every problem of a scene document, each at its ``file:line:col``."""
+    top = Location(file, 1, 1)
+    if not isinstance(document, dict):
+        return [Problem(top, "a scene file is a mapping (name:, robot:, table:, ...)")]
+    problems: list[Problem] = []
+    _check(document, _SCHEMA, top, problems, "")
+    kind = document.get("kind", document.get("name"))
+    if kind not in _REQUIRED:
+        where = document.value_locs.get("kind", top) if isinstance(document, LocDict) else top
+        problems.append(Problem(where, f"scene kind {kind!r} is not one of {', '.join(_REQUIRED)} (set kind:)"))
+        return problems
+    for key in _REQUIRED[kind]:
+        if key not in document:
+            problems.append(Problem(top, f"a {kind} scene needs '{key}:'"))
+    return problems
+
+
+def load_scene_file(name: str | Path) -> dict[str, Any]:
+    """The preset called ``name``, or the scene file at path ``name``, validated.
 
     Raises:
-        UserError: no such scene (the message lists them).
+        UserError: no such preset or file (the message lists the presets); TreeError (a
+            UserError) with every problem of the file at ``file:line:col``.
     """
-    path = SCENES_DIR / f"{name}.yaml"
+    text = str(name)
+    path = SCENES_DIR / f"{text}.yaml"
     if not path.exists():
-        known = scene_names()
-        raise UserError(f"unknown scene '{name}'{did_you_mean(name, known)} (scenes: {', '.join(known)})")
-    return yaml.safe_load(path.read_text(encoding="utf-8"))
+        path = Path(text).expanduser()
+        if path.suffix.lower() not in (".yaml", ".yml") and not path.exists():
+            known = scene_names()
+            hint = did_you_mean(text, known)
+            raise UserError(f"unknown scene '{text}'{hint} (scenes: {', '.join(known)}, or a scene file's path)")
+        if path.exists() and not path.is_file():
+            raise UserError(f"--scene {text}: not a file")
+        if path.exists() and path.stat().st_size > MAX_SCENE_BYTES:
+            raise UserError(f"--scene {text}: larger than {MAX_SCENE_BYTES // 1024} KiB: not a scene file")
+    document, problems = load_yaml(path, display_path(path))
+    if not problems:
+        problems = validate_scene(document, display_path(path))
+    if problems:
+        raise TreeError(problems)
+    return plain(document)
+
+
+MAX_SCENE_BYTES = 256 * 1024
 
 
 def rot_z(angle_rad: float) -> np.ndarray:
@@ -251,28 +394,46 @@ def _robot_on_table(client: int, config: dict[str, Any]) -> Scene:
     return scene
 
 
+# The cell's real uncertainty, drawn by the seed unless the scene says ``randomize: false``
+# (rack: where a dedicated machine left each wire; the ranges the detector is trained on).
+PLACEMENT = {"along_mm": 10.0, "across_mm": 8.0, "yaw_deg": 3.0, "set_deg": 3.0}
+
+
+@dataclass(frozen=True)
+class Draw:
+    """What a scene draws from its seed.
+
+    placement: the world's uncertainty (wire places and free-end sets, terminal poses,
+        the light), on by default; off (``randomize: false``) for the nominal cell.
+    appearance: domain randomisation for self-labelled training data (thesis §3.3.3):
+        colours of the table, rack and wires, clutter, bad-crimped ferrules.
+    """
+
+    placement: bool = True
+    appearance: bool = False
+
+
 def build_switchgear(
-    client: int,
-    config: dict[str, Any],
-    rng: np.random.Generator,
-    faults: FaultPlan,
-    fault_rng: np.random.Generator,
-    randomize: bool = False,
+    client: int, config: dict[str, Any], rng: np.random.Generator, effects: FaultEffects, draw: Draw
 ) -> Scene:
+    # The placement draws from its own stream, first, so turning appearance on or off does
+    # not move anything.
+    place_rng = np.random.default_rng(rng.integers(2**63))
     scene = _robot_on_table(client, config)
     rack = config["rack"]
     scene.static_bodies["rack"] = _box(client, rack["size"], rack["center"], [0.25, 0.25, 0.28, 1.0])
     front_x = rack["center"][0] - rack["size"][0] / 2
     top_z = rack["center"][2] + rack["size"][2] / 2
-    appearance = Appearance.draw(rng if randomize else None)
+    appearance = Appearance.draw(rng if draw.appearance else None)
     _colour(client, scene.static_bodies["table"], appearance.table_rgba)
     _colour(client, scene.static_bodies["rack"], appearance.rack_rgba)
-    if randomize:
+    if draw.appearance:
         _add_clutter(client, rng, scene, top_z)
+    spread = {**PLACEMENT, **rack.get("uncertainty", {})}
     entries = config["wires"]
     for index, entry in enumerate(entries):
         spec = _wire_spec(entry, rack)
-        if randomize:
+        if draw.appearance:
             spec = replace(spec, rgba=appearance.wire_rgba(rng))
             if rng.random() < DEFECTIVE_SHARE:
                 spec = bad_crimped(spec)
@@ -283,51 +444,35 @@ def build_switchgear(
         root_x = front_x - rack["overhang"] + spec.length_m
         nominal = transform(rot_z(math.pi), [root_x, y, top_z + spec.radius_m])
         true = nominal.copy()
-        if randomize:  # where a dedicated machine left it: within a few mm and degrees
-            true[:3, 3] += [rng.uniform(-0.01, 0.01), rng.uniform(-0.008, 0.008), 0.0]
-            true[:3, :3] = true[:3, :3] @ rot_z(math.radians(rng.uniform(-3, 3)))
-        for fault in faults.active("terminal_displaced", wire=spec.name):
-            mm = fault.get("mm", 15.0)
-            direction = fault_rng.uniform(0, 2 * math.pi)
-            true[:3, 3] += np.array([math.cos(direction) * 0.3, math.sin(direction), 0.0]) * mm / 1000
-        for fault in faults.active("unreachable_target", wire=spec.name):
-            if fault.get("target", "wire") == "wire":
-                true[:3, 3] += np.array([0.9, 0.0, 0.0])  # beyond the Panda's 0.855 m reach
-        shape = "straight"
-        for fault in faults.active("wire_bent", wire=spec.name):
-            shape = fault.get("shape", "c1")
+        along, across, yaw, bend, lift = place_rng.uniform(-1, 1, 5)
+        if draw.placement:  # where a dedicated machine left it: within a few mm and degrees
+            true[:3, 3] += [along * spread["along_mm"] / 1000, across * spread["across_mm"] / 1000, 0.0]
+            true[:3, :3] = true[:3, :3] @ rot_z(math.radians(yaw * spread["yaw_deg"]))
+        true = effects.wire_root(spec.name, true)
+        shape = effects.wire_shape(spec.name)
         rest = shape_rest_angles(spec, shape)
+        if draw.placement and shape == "straight":
+            # A mild natural set: the free end curves by a few degrees in the table's plane
+            # and less out of it (a real wire off its reel is never quite straight).
+            rest = natural_set(spec, math.radians(bend * spread["set_deg"]), math.radians(lift * spread["set_deg"] / 3))
         wire = Wire(client, spec, true, rest)
         scene.wires[spec.name] = WireSlot(spec.name, spec, nominal, wire, shape)
 
     rail = config["din_rail"]
-    unc = rail["uncertainty"]
+    unc = rail["uncertainty"] if draw.placement else {"mm": 0.0, "deg": 0.0}
     first = np.array(rail["first_hole"], dtype=float)
     for block in range(rail["blocks"]):
         name = f"{rail['name']}.{block + 1}"
         # Hole axis (x) along +y: the wire goes in moving away from the rack.
         nominal = transform(rot_z(math.pi / 2), first + np.array([block * rail["pitch"], 0.0, 0.0]))
-        true = _perturb(rng, nominal, unc["mm"], unc["deg"])
-        for fault in faults.active("hole_misaligned"):
-            if fault.get("terminal") in (None, name):
-                extra_mm, extra_deg = fault.get("mm", 2.0), fault.get("deg", 0.0)
-                true[:3, 3] += true[:3, :3] @ np.array([0.0, extra_mm / 1000, 0.0])
-                true[:3, :3] = true[:3, :3] @ rot_z(math.radians(extra_deg))
-        for fault in faults.active("unreachable_target"):
-            if fault.get("target") == "terminal":
-                true[:3, 3] += np.array([0.0, 0.9, 0.0])
+        true = effects.terminal_pose(name, _perturb(place_rng, nominal, unc["mm"], unc["deg"]), rot_z)
         body = _terminal_block(client, true, rail["hole_size"], rail["hole_depth"])
         scene.terminals[name] = Terminal(name, nominal, true, body)
     return scene
 
 
 def build_reshape(
-    client: int,
-    config: dict[str, Any],
-    rng: np.random.Generator,
-    faults: FaultPlan,
-    fault_rng: np.random.Generator,
-    randomize: bool = False,
+    client: int, config: dict[str, Any], rng: np.random.Generator, effects: FaultEffects, draw: Draw
 ) -> Scene:
     scene = _robot_on_table(client, config)
     rope = config["rope"]
@@ -343,9 +488,9 @@ def build_reshape(
         yield_moment_nm=0.002,
     )
     start = np.array(rope["start"], dtype=float) + np.array([0.0, 0.0, spec.radius_m + 0.0005])
-    heading = math.radians(rope["direction_deg"] + rng.uniform(-5, 5))
+    heading = math.radians(rope["direction_deg"] + (rng.uniform(-5, 5) if draw.placement else 0.0))
     rest = np.zeros(2 * (spec.segments - 1))
-    if faults.active("rope_tangle"):
+    if effects.rope_tangled():
         # A loop: the rope turns ~400° within its length and crosses itself; lift each turn
         # slightly so that the crossing starts resolved instead of interpenetrating.
         rest[0::2] = math.radians(400) / (spec.segments - 1)
@@ -357,19 +502,10 @@ def build_reshape(
 BUILDERS = {"switchgear": build_switchgear, "reshape": build_reshape}
 
 
-def build_scene(client: int, name: str, seed: int, faults: FaultPlan, randomize: bool = False) -> Scene:
-    """Build the preset ``name`` into PyBullet client ``client``, randomised by ``seed``.
-
-    With ``randomize`` (domain randomisation for self-labelled training data, thesis §2.5.1
-    and §3.3.3): colours of the table, rack and wires, clutter beside the rack, defective
-    ferrules on some wires, and the wires' places within a few millimetres.
-    """
-    config = load_scene_file(name)
-    builder = BUILDERS.get(config.get("kind", name))
+def build_scene(client: int, config: dict[str, Any], seed: int, effects: FaultEffects, draw: Draw) -> Scene:
+    """Build the scene ``config`` (a loaded scene file) into PyBullet client ``client``,
+    drawn by ``seed`` as ``draw`` says; ``effects`` shapes it by the scene-time faults."""
+    builder = BUILDERS.get(config.get("kind", config["name"]))
     if builder is None:
-        raise UserError(f"scene '{name}': no builder for it (kinds: {', '.join(BUILDERS)})")
-    # The world's randomisation and the faults' draw from separate streams, so injecting a
-    # fault moves only what the fault names.
-    rng = np.random.default_rng(seed)
-    fault_rng = np.random.default_rng([seed, 0xFA17])
-    return builder(client, config, rng, faults, fault_rng, randomize)
+        raise UserError(f"scene '{config['name']}': no builder for it (kinds: {', '.join(BUILDERS)})")
+    return builder(client, config, np.random.default_rng(seed), effects, draw)

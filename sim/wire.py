@@ -163,6 +163,18 @@ def shape_rest_angles(spec: WireSpec, shape: str, amount_rad: float = 0.6) -> np
     return angles.ravel()
 
 
+def natural_set(spec: WireSpec, in_plane_rad: float, out_of_plane_rad: float) -> np.ndarray:
+    """Rest angles of a wire whose free end has a mild set: the last 40 % curves by
+    ``in_plane_rad`` about z (in the table's plane) and ``out_of_plane_rad`` about y, spread
+    evenly over its joints (a wire off its reel is never quite straight)."""
+    joints = spec.segments - 1
+    angles = np.zeros((joints, 2))
+    span = max(2, round(joints * 0.4))
+    angles[-span:, 0] = in_plane_rad / span
+    angles[-span:, 1] = out_of_plane_rad / span
+    return angles.ravel()
+
+
 class Wire:
     """One wire in a PyBullet world.
 

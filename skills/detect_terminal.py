@@ -113,8 +113,6 @@ class DetectTerminal(Skill):
         from .perception.terminal_frame import NoTerminal, estimate_terminal_frame
 
         backend = self.backend
-        if hasattr(backend, "set_task_context"):
-            backend.set_task_context(wire, attempt)
         named = backend.named_poses()
         if f"{wire}.ferrule" not in named:
             raise SkillFailure(f"no wire '{wire}' in this scene")

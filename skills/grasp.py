@@ -107,10 +107,15 @@ class VerifyGrasp(MotionSkill):
 
         yield from self.sleep(TACTILE_SETTLE_S)
         frame = self.backend.tactile()
+        # Whatever the failure, the grasp is undone, so the wire stays on its rack and a
+        # retry starts from open fingers; the reason names what failed.
         if not frame.valid or not np.all(np.isfinite(frame.taxels_n)):
-            raise SkillFailure("the tactile sensor gives no valid frame: cannot verify the grasp")
-        if self.clock.now_s - frame.time_s > 0.2:
-            raise SkillFailure(f"the tactile sensor has sent nothing for {self.clock.now_s - frame.time_s:.2f} s")
+            yield from self._undo(retract_m)
+            raise SkillFailure("tactile sensor: no valid frame (NaN or marked invalid), cannot verify the grasp")
+        silent_s = self.clock.now_s - frame.time_s
+        if silent_s > 0.2:
+            yield from self._undo(retract_m)
+            raise SkillFailure(f"tactile sensor: nothing new for {silent_s:.2f} s, cannot verify the grasp")
         p_good = float(good_probability(load_classifier(weights or None), frame.taxels_n)[0])
         threshold = threshold or trained_threshold(weights or None)
         self.context.events.emit(
@@ -121,8 +126,11 @@ class VerifyGrasp(MotionSkill):
         )
         if p_good >= threshold:
             return
-        # Undo: open first, then retract, so the wire stays on its rack.
+        yield from self._undo(retract_m)
+        raise SkillFailure(f"bad grasp: the tactile classifier gives P(good) = {p_good:.2f} < {threshold:g}")
+
+    def _undo(self, retract_m: float) -> Iterator[None]:
+        """Open first, then retract straight up, so the wire stays on its rack."""
         self.backend.command_gripper(0.02, 20.0)
         yield from self.sleep(0.4)
         yield from self.move_by([0.0, 0.0, retract_m], speed_m_s=0.1)
-        raise SkillFailure(f"bad grasp: the tactile classifier gives P(good) = {p_good:.2f} < {threshold:g}")

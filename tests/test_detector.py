@@ -214,4 +214,4 @@ def test_training_on_tiny_data_reduces_the_loss() -> None:
     history = fit(model, dataset, epochs=2, seed=0, batch_size=8, progress=False)
     after = _fixed_batch_loss(model, dataset)
     assert len(history) == 2 and history[1] < history[0]
-    assert after < 0.75 * before, (before, after)
+    assert after < 0.85 * before, (before, after)

@@ -158,7 +158,9 @@ def test_a_grasp_straddling_the_ferrules_root_feels_different_from_a_good_one(wo
         # Close on the wire ``back_m`` from its tip (the named pose is 43 mm back); the load
         # on the ferrule's half of the pad (its -x) and on the other, over the two rows the
         # wire lies across (the outer rows hold only the layer's spread, near the floor).
-        w = world()
+        # The nominal cell: a straight wire, so the ratio is the pad model's alone (a drawn
+        # cell's natural set lifts part of a stiff wire off the pad: 0.71 for W2 at seed 0).
+        w = world(options={"randomize": False})
         w.pick(wire, lift_m=0.0, toward_tip_m=0.043 - back_m)
         rows = w.backend.tactile().taxels_n.reshape(4, 4)[1:3]
         return float(rows[:, :2].sum()), float(rows[:, 2:].sum())

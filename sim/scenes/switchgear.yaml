@@ -9,7 +9,9 @@ rack:
   # The docking rack: a ledge the wires lie on, their ferrule ends over its front edge.
   center: [0.60, 0.0, 0.04]
   size: [0.20, 0.34, 0.08]
-  overhang: 0.06          # free length past the front edge, ferrule included
+  # Free length past the front edge, ferrule included: room for the fingers (±10.5 mm
+  # along the wire) anywhere up to ~60 mm from the tip at the shortest drawn placement.
+  overhang: 0.085
   pitch: 0.05             # between wires (fingers open to ~2 cm, so neighbours stay clear)
   grasp_back: 0.025       # nominal grasp point behind the ferrule's root end
 wires:

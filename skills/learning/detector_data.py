@@ -19,7 +19,7 @@ Negatives: views aimed beside the tips, and views in which one wire's ferrule is
 backend's ``detection_miss`` fault), so a bare wire end is not taken for a terminal.
 
 The simulator is reached only through the backend registry and duck typing (``reset_arm``,
-``labelling_truth``, ``scene``, ``set_task_context``), never by importing ``sim``: ``skills``
+``labelling_truth``, ``scene``, ``on_scope``), never by importing ``sim``: ``skills``
 must not import it.
 """
 
@@ -288,7 +288,7 @@ def generate_episode(
         ValueError: episode outside [0, 1000) (its scene seed would collide with another seed's).
     """
     from wiring_bt.backend import BackendConfig
-    from wiring_bt.faults import parse_plan
+    from wiring_bt.faults import Scope, parse_plan
     from wiring_bt.motion.kinematics import Unreachable
     from wiring_bt.registry import default_registry
 
@@ -299,7 +299,7 @@ def generate_episode(
         kind="pybullet",
         scene="switchgear",
         seed=seed * SCENE_SEED_STRIDE + episode,
-        options={"randomize": True},
+        options={"randomize": True, "domain_randomization": True},
     )
     backend: Any = factory(config)
     rng = np.random.default_rng([seed, episode])
@@ -322,10 +322,10 @@ def generate_episode(
             backend.step(0.01)
             hidden = names[int(rng.integers(len(names)))] if rng.random() < HIDDEN_FERRULE_SHARE else None
             if hidden is not None:
-                backend.set_task_context(hidden, len(out) + 1)  # a new context: this capture hides it
+                backend.on_scope(Scope(wire=hidden, attempt=len(out) + 1))  # a new scope: this capture hides it
             frame = backend.capture("hand", with_segmentation=True)
             if hidden is not None:
-                backend.set_task_context(None, None)
+                backend.on_scope(Scope())
             labels = label_view(
                 frame.K,
                 frame.T_world_cam,

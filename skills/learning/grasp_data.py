@@ -1,13 +1,16 @@
 """Self-labelled grasps for the grasp classifier (thesis §2.5.3).
 
 Each sample is one grasp in a fresh simulated cell: the robot grasps a wire somewhere
-behind its terminal, sometimes too close to the tip and sometimes with the wire pitched
-in the pads' plane (what a bad grasp looks like), records the tactile frame once the
-fingers have closed, lifts the wire, shows it to the side camera, and labels the grasp
-with ĥ: whether the side camera measures the terminal inside the admissible region
+behind its terminal, sometimes too close to the tip and sometimes with the fingers pitched
+in the pads' plane (what a bad grasp looks like: made by where and how the fingers close,
+the wire only ever touched by them), records the tactile frame once the fingers have
+closed, lifts the wire, shows it to the side camera, and labels the grasp with ĥ: whether
+the side camera measures the terminal inside the admissible region
 (:func:`skills.perception.side_view.admissible`). The label comes from the camera, not
 from what was intended, as the thesis' classifier was "self-trained over the outcomes" of
-the pose-correction module.
+the pose-correction module. A grasp whose wire left the fingers by the time it reached
+the camera (the pads unloaded) is no grasp at all: it is kept, marked ``lost``, and the
+trainer counts it apart.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from ..perception.terminal_frame import NoTerminal
 # d ≤ 50 mm) and a terminal protruding beyond the fingers (d ≥ 20 mm).
 MIN_DISTANCE_M, MAX_DISTANCE_M, MAX_ANGLE_RAD = 0.02, 0.05, math.radians(20.0)
 WIRES = ("W1", "W2", "W3", "W4")
+LOST_BELOW_N = 0.5  # pad normal force at the side camera below this: the wire left the fingers
 
 
 @dataclass(frozen=True)
@@ -49,6 +53,8 @@ class GraspSample:
     wire: str
     intended: str
     intended_distance_m: float = float("nan")
+    pad_load_n: float = float("nan")  # the pad's normal force at the side camera
+    lost: bool = False  # the wire had left the fingers by then
 
 
 def _intent(rng: np.random.Generator, kind: str | None = None) -> tuple[str, float, float]:
@@ -87,20 +93,30 @@ def collect_grasp(backend_factory: Callable[[BackendConfig], Any], seed: int, ki
         pose[:3, 3] = truth["tip"]
         target = grasp_target(pose, distance)
         target[1, 3] += rng.uniform(-0.0015, 0.0015)  # a little off-centre across the pads
+        # Pitched about the closing axis (TCP y): the fingers meet the wire at that angle
+        # in the pads' plane (positive: the root side up).
+        a = math.radians(tilt)
+        pitch = np.array(
+            [[math.cos(a), 0, math.sin(a), 0], [0, 1, 0, 0], [-math.sin(a), 0, math.cos(a), 0], [0, 0, 0, 1]]
+        )
+        target = target @ pitch
         above = target.copy()
         above[2, 3] += 0.03
+        # The arm is put above the wire (free space) to save the approach's time; from
+        # there it moves, and only the fingers ever touch the wire.
         robot.teleport(robot.motion.kinematics.ik(above, backend.home_rad))
         backend.command_gripper(0.02, 20.0)
         robot.wait(0.3)
         robot.follow(robot.motion.move_linear(target, speed_m_s=0.05))
-        if tilt:
-            backend.perturb_wire(wire, tilt_deg=tilt)
         backend.command_gripper(0.0, 3.0)
         robot.wait(0.6)
         taxels = backend.tactile().taxels_n.copy()
         robot.move_by([0.0, 0.0, 0.05], speed_m_s=0.1)
         robot.move_to(backend.named_poses()["inspection"].matrix())
         robot.wait(0.1)
+        load = float(backend.gripper_state().force_n)
+        if load < LOST_BELOW_N:
+            return GraspSample(taxels, False, float("nan"), float("nan"), wire, kind, distance, load, lost=True)
         frame = backend.capture("side")
         try:
             measured = measure_in_gripper(frame, robot.tcp())
@@ -108,6 +124,6 @@ def collect_grasp(backend_factory: Callable[[BackendConfig], Any], seed: int, ki
             d, m = measured.distance_m, measured.angle_rad
         except NoTerminal:
             good, d, m = False, float("nan"), float("nan")  # nothing beyond the fingers
-        return GraspSample(taxels, bool(good), d, m, wire, kind, distance)
+        return GraspSample(taxels, bool(good), d, m, wire, kind, distance, load)
     finally:
         backend.close()

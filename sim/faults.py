@@ -1,0 +1,222 @@
+"""What each injected fault does to the simulated world (DESIGN §8), in one place.
+
+Scene-time faults shape the world as it is built (``sim/scene.py`` asks here): where a
+wire lies (``terminal_displaced``, ``unreachable_target:target=wire``), its shape
+(``wire_bent``), a hole's pose (``hole_misaligned``, ``unreachable_target:target=terminal``),
+the rope (``rope_tangle``). Run-time faults act while the tree runs, in the scope the
+runner hands the backend (the current ``for_each`` item, the innermost ``retry``
+attempt): ``bad_grasp`` (how the fingers close), ``grasp_slip`` (the grasp gives way while
+carrying), ``detection_miss`` (the terminal missing from the first hand-camera views),
+``camera_blackout``, ``tactile_dropout``.
+
+Before anything is built, :func:`check_plan` refuses a fault that could not act in this
+scene: a wire, terminal or camera it does not have, a rope fault without a rope. Every act
+is reported (:meth:`FaultEffects.acted`) so the run log shows when and where it happened,
+and the summary counts it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from wiring_bt.errors import UserError, did_you_mean
+from wiring_bt.faults import Fault, FaultPlan, Scope
+
+# terminal_displaced default (mm), hole_misaligned default (mm), grasp_slip default (mm)
+DISPLACED_MM = 15.0
+MISALIGNED_MM = 2.0
+SLIP_MM = 8.0
+UNREACHABLE_M = 0.9  # beyond the Panda's 0.855 m reach
+# bad_grasp: how far off the fingers land. short: 28 mm towards the tip (the pads straddle
+# the ferrule's root, 15 mm from it); long: 18 mm back (61 mm, the fingers' ±10.5 mm still
+# clear of the rack's edge at the shortest drawn overhang, 75 mm); tilted: pitched 35° in the
+# pads' plane, well beyond the ±20° admissible (thesis §2.6), the tip side up (the other
+# way, joint 6 would need more than its limit at the rack's grasp poses).
+BAD_GRASP_SHORT_M = 0.028
+BAD_GRASP_LONG_M = 0.018
+BAD_GRASP_TILT_DEG = 35.0
+APPROACH_RAMP_S = 0.5  # the approach error grows (and later fades) over this robot time
+APPROACH_LIFT_M = 0.02  # ... and fades once a held wire is lifted this far, clear of the rack
+
+
+def approach_error(mode: str) -> np.ndarray:
+    """The TCP-frame offset (4, 4) by which a ``bad_grasp`` of ``mode`` makes the arm miss:
+    the fingers close where the real arm is, ``T_commanded @ offset``."""
+    offset = np.eye(4)
+    if mode == "tilted":
+        a = -math.radians(BAD_GRASP_TILT_DEG)  # about the TCP's y, the closing axis
+        offset[:3, :3] = [[math.cos(a), 0.0, math.sin(a)], [0.0, 1.0, 0.0], [-math.sin(a), 0.0, math.cos(a)]]
+    else:  # TCP x points along the wire to its root: short lands towards the tip
+        offset[0, 3] = -BAD_GRASP_SHORT_M if mode == "short" else BAD_GRASP_LONG_M
+    return offset
+
+
+def partial(offset: np.ndarray, fraction: float) -> np.ndarray:
+    """``offset`` scaled by ``fraction`` ∈ [0, 1] (its angle and its translation)."""
+    out = np.eye(4)
+    out[:3, 3] = offset[:3, 3] * fraction
+    rotation = offset[:3, :3]
+    angle = math.acos(max(-1.0, min(1.0, (np.trace(rotation) - 1) / 2)))
+    if angle > 1e-9:
+        r = rotation
+        axis = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+        axis /= np.linalg.norm(axis)
+        k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+        t = angle * fraction
+        out[:3, :3] = np.eye(3) + math.sin(t) * k + (1 - math.cos(t)) * k @ k
+    return out
+
+
+def scene_names_of(config: dict[str, Any]) -> dict[str, list[str]]:
+    """The wires, terminals and cameras a scene file has, by kind."""
+    rail = config.get("din_rail")
+    terminals = [f"{rail['name']}.{k + 1}" for k in range(rail["blocks"])] if rail else []
+    return {
+        "wire": [w["name"] for w in config.get("wires", [])],
+        "terminal": terminals,
+        "camera": list(config.get("cameras", {})),
+    }
+
+
+def check_plan(plan: FaultPlan, config: dict[str, Any]) -> None:
+    """Refuse, before the run, a fault this scene gives nothing to act on.
+
+    Raises:
+        UserError: naming the fault and what the scene lacks.
+    """
+    names = scene_names_of(config)
+    scene = config.get("name", "?")
+    has_rope = "rope" in config
+    for fault in plan.faults:
+        if fault.name == "rope_tangle" and not has_rope:
+            raise UserError(f"--inject {fault}: scene '{scene}' has no rope: rope_tangle needs --scene reshape")
+        if fault.name not in ("rope_tangle", "camera_blackout") and not names["wire"]:
+            raise UserError(f"--inject {fault}: scene '{scene}' has no wires or terminals: cannot apply {fault.name}")
+        if fault.name == "camera_blackout":
+            camera = fault.get("camera", "hand")
+            if camera not in names["camera"]:
+                known = ", ".join(names["camera"]) or "none"
+                raise UserError(f"--inject {fault}: scene '{scene}' has no camera '{camera}' (cameras: {known})")
+        if fault.name == "unreachable_target" and fault.get("target", "wire") == "wire" and "terminal" in fault.params:
+            raise UserError(f"--inject {fault}: target=wire moves a wire; limit it with wire=, not terminal=")
+        for kind in ("wire", "terminal"):
+            value = fault.get(kind)
+            if value is not None and value not in names[kind]:
+                known = ", ".join(names[kind]) or "none"
+                hint = did_you_mean(value, names[kind])
+                raise UserError(f"--inject {fault}: scene '{scene}' has no {kind} '{value}'{hint} ({kind}s: {known})")
+
+
+@dataclass
+class FaultEffects:
+    """The fault plan as the simulated world applies it, with a log of every act."""
+
+    plan: FaultPlan
+    rng: np.random.Generator  # the faults' own stream: a fault moves only what it names
+    scope: Scope = field(default_factory=Scope)
+    _events: list[tuple[str, dict[str, Any]]] = field(default_factory=list)
+    _once: set[tuple[str, Scope, str]] = field(default_factory=set)
+
+    def acted(self, fault: Fault, what: str, once: bool = False, **fields: Any) -> None:
+        """Report that ``fault`` acted (``once``: at most once per scope, for a continuing act)."""
+        key = (str(fault), self.scope, what)
+        if once and key in self._once:
+            return
+        self._once.add(key)
+        self._events.append(
+            (
+                "fault.acted",
+                {
+                    "fault": str(fault),
+                    "what": what,
+                    "wire": self.scope.wire,
+                    "attempt": self.scope.attempt,
+                    **fields,
+                },
+            )
+        )
+
+    def take_events(self) -> list[tuple[str, dict[str, Any]]]:
+        events, self._events = self._events, []
+        return events
+
+    # scene time ----------------------------------------------------------------------------
+    def wire_root(self, name: str, true_root: np.ndarray) -> np.ndarray:
+        """Where wire ``name`` really lies on the rack after its scene-time faults."""
+        moved = true_root.copy()
+        for fault in self.plan.active("terminal_displaced", wire=name):
+            mm = fault.get("mm", DISPLACED_MM)
+            direction = self.rng.uniform(0, 2 * math.pi)
+            offset = np.array([math.cos(direction), math.sin(direction), 0.0]) * mm / 1000
+            moved[:3, 3] += offset
+            self.acted(fault, f"moved {name} by {mm:g} mm on the rack", dx_mm=1000 * offset[0], dy_mm=1000 * offset[1])
+        for fault in self.plan.active("unreachable_target", wire=name):
+            if fault.get("target", "wire") == "wire":
+                moved[:3, 3] += np.array([UNREACHABLE_M, 0.0, 0.0])
+                self.acted(fault, f"put {name} {UNREACHABLE_M:g} m further out, beyond the arm's reach")
+        return moved
+
+    def wire_shape(self, name: str) -> str:
+        for fault in self.plan.active("wire_bent", wire=name):
+            shape = fault.get("shape", "c1")
+            self.acted(fault, f"bent {name}'s free end ({shape})")
+            return shape
+        return "straight"
+
+    def terminal_pose(self, name: str, true: np.ndarray, rot_z: Any) -> np.ndarray:
+        """Where terminal ``name``'s hole really is after its scene-time faults."""
+        moved = true.copy()
+        for fault in self.plan.active("hole_misaligned", terminal=name):
+            mm, deg = fault.get("mm", MISALIGNED_MM), fault.get("deg", 0.0)
+            moved[:3, 3] += moved[:3, :3] @ np.array([0.0, mm / 1000, 0.0])
+            moved[:3, :3] = moved[:3, :3] @ rot_z(math.radians(deg))
+            self.acted(fault, f"moved hole {name} by {mm:g} mm, turned {deg:g}°", terminal=name)
+        for fault in self.plan.active("unreachable_target", terminal=name):
+            if fault.get("target") == "terminal":
+                moved[:3, 3] += np.array([0.0, UNREACHABLE_M, 0.0])
+                self.acted(fault, f"put {name} {UNREACHABLE_M:g} m away, beyond the arm's reach", terminal=name)
+        return moved
+
+    def rope_tangled(self) -> bool:
+        for fault in self.plan.named("rope_tangle"):
+            self.acted(fault, "the rope starts crossed over itself")
+            return True
+        return False
+
+    # run time ------------------------------------------------------------------------------
+    def bad_grasp(self) -> Fault | None:
+        """The bad_grasp acting on the grasp about to be made in this scope (its wire, its try)."""
+        for fault in self.plan.active("bad_grasp", self.scope):
+            return fault
+        return None
+
+    def slip_m(self, wire: str) -> tuple[Fault, float] | None:
+        """How far a grasp just made on ``wire`` will slide while it is carried."""
+        for fault in self.plan.active("grasp_slip", self.scope, wire=wire):
+            return fault, fault.get("mm", SLIP_MM) / 1000
+        return None
+
+    def hidden_in_view(self, view: int) -> Fault | None:
+        """The detection_miss hiding the scope's wire in hand-camera view ``view`` (1-based)."""
+        for fault in self.plan.active("detection_miss", self.scope):
+            if view <= fault.get("views", 1):
+                return fault
+        return None
+
+    def blackout(self, camera: str) -> Fault | None:
+        for fault in self.plan.active("camera_blackout", self.scope):
+            if fault.get("camera", "hand") == camera:
+                return fault
+        return None
+
+    def tactile_dropout(self, wire: str | None, time_s: float) -> Fault | None:
+        """The dropout silencing the pad now; ``wire``: the wire in the fingers, if any."""
+        where = self.scope if wire is None else self.scope.replace(wire=wire)
+        for fault in self.plan.active("tactile_dropout", where):
+            if time_s >= fault.get("after_s", 0.0):
+                return fault
+        return None
