@@ -3,13 +3,12 @@ Backend protocol.
 
 Physics runs at a fixed step (1/300 s by default, 3 sub-steps per 10 ms tick). Only the wire
 being handled is simulated fully: the others sleep (Bullet skips them) until the gripper
-comes near. A grasp is held by friction between the pads, plus, once both pads touch the
-wire and the fingers have stopped, a grasp aid: one constraint from the tactile pad to the
-wire link it holds, at the relative pose where the fingers really closed (so an off-centre
-or tilted grasp stays so), free along the pad's normal (the squeeze stays the fingers') and
-no stronger than friction could hold (so a hard pull slips). The tactile pad reads a wire
-as the contacts' total force laid along the wire's own axis under the pad (sim/tactile.py).
-Every PyBullet call names its client.
+comes near. A grasp is held by the pads' contact friction alone (sim/grasp.py: no
+constraint, Coulomb in translation and at most Coulomb in torsion). The tactile pad reads
+a wire as the contacts' total force laid along the wire's own axis under the pad
+(sim/tactile.py). What each fault does lives in sim/faults.py; this module applies it
+where the world runs (the arm's approach error of a bad grasp, a snag's pull, a hidden
+view, a black frame, a silent pad). Every PyBullet call names its client.
 """
 
 from __future__ import annotations
@@ -39,6 +38,8 @@ from wiring_bt.robot import panda_urdf
 
 from .camera import CameraSpec, MountedCamera, black_frame, look_at
 from .faults import APPROACH_LIFT_M, APPROACH_RAMP_S, FaultEffects, approach_error, check_plan, partial
+from .grasp import Grasp, apply_snag, held_link, set_pad_friction
+from .poses import link_com_pose, matrix
 from .scene import Draw, Scene, build_scene, load_scene_file, rot_x, rot_z, transform
 from .tactile import PadContact, TactileSensor, TactileSpec, line_contacts
 from .wire import Wire
@@ -46,7 +47,6 @@ from .wire import Wire
 PAD_THICKNESS_M = 0.0025  # robot_models/panda: each pad stands this far off its finger face
 FINGER_MAX_M = 0.04  # panda_finger_joint limit
 ARM_EFFORT_NM = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)  # URDF effort limits
-GRASP_FRICTION = 1.0  # pad × wire friction coefficient (URDF pads and WireSpec: 1.0 × 0.8 ≈ 0.8-1)
 MIN_OPEN_M = 0.005  # a gripper command at least this wide opens (for a grasp, or to let go)
 WAKE_DISTANCE_M = 0.08  # a sleeping wire wakes when the TCP comes this close
 ACTIVE_WIRE_CHECK_S = 0.05
@@ -54,18 +54,6 @@ ACTIVE_WIRE_CHECK_S = 0.05
 # a jerk-limited stop without ringing (tests/test_motion_skills.py).
 SERVO_POSITION_GAIN = 0.3
 SERVO_VELOCITY_GAIN = 1.0
-
-
-@dataclass
-class _GraspAid:
-    wire: str
-    link: int
-    constraint: int
-    pivot_child: np.ndarray  # (3,) the pad's centre of mass in the wire link's inertial frame
-    orientation_child: tuple[float, float, float, float]
-    slip_left_m: float = 0.0
-    slip_total_m: float = 0.0
-    slip_fault: Fault | None = None  # grasp_slip, reported once the slide is done
 
 
 @dataclass
@@ -110,13 +98,6 @@ def _rotation_vector(rotation: np.ndarray) -> np.ndarray:
     r = rotation
     axis = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]) / (2 * math.sin(angle))
     return axis * angle
-
-
-def _pq(position: Any, quaternion: Any) -> np.ndarray:
-    pose = np.eye(4)
-    pose[:3, :3] = np.array(p.getMatrixFromQuaternion(quaternion)).reshape(3, 3)
-    pose[:3, 3] = position
-    return pose
 
 
 class PyBulletBackend:
@@ -192,6 +173,22 @@ class PyBulletBackend:
         self._arm_velocity = np.zeros(7)
         self._finger_target = FINGER_MAX_M
         self._finger_force = 20.0
+        # The URDF's <mimic>, which PyBullet ignores: the Panda's fingers are one mechanism,
+        # so they move together and the grip does not depend on how gravity pulls the
+        # fingers (0.1 kg each; uncoupled, a wrist rolled 30° lost 0.5 N of a 3 N grip).
+        left_finger, right_finger = robot.finger_joints
+        gear = p.createConstraint(
+            robot.body,
+            left_finger,
+            robot.body,
+            right_finger,
+            jointType=p.JOINT_GEAR,
+            jointAxis=[1, 0, 0],
+            parentFramePosition=[0, 0, 0],
+            childFramePosition=[0, 0, 0],
+            physicsClientId=c,
+        )
+        p.changeConstraint(gear, gearRatio=-1, erp=0.1, maxForce=100, physicsClientId=c)
         self._drive_arm()
         self._drive_fingers()
         self.wrist_joint = robot.links["panda_hand"]
@@ -200,8 +197,9 @@ class PyBulletBackend:
             robot.links[n] for n in ("panda_hand", "panda_leftfinger", "panda_rightfinger", "tactile_pad", "right_pad")
         ]
         self.pad_link, self.right_pad_link = robot.links["tactile_pad"], robot.links["right_pad"]
+        set_pad_friction(c, robot.body, [self.pad_link, self.right_pad_link])
         self.tactile_sensor = TactileSensor(TactileSpec(), self.rng)
-        self._grasp: _GraspAid | None = None
+        self._grasp: Grasp | None = None
         self._approach: _ApproachError | None = None
         self._stopped_since: float | None = None
         self._awake: set[str] = set()
@@ -243,11 +241,7 @@ class PyBulletBackend:
             p.stepSimulation(physicsClientId=c)
             self._time_s += self.time_step_s
         self._arm_previous = goal.copy()
-        self._update_grasp_aid()
-        if self._grasp is not None and self._grasp.slip_fault is not None and self._grasp.slip_left_m <= 0:
-            aid = self._grasp
-            self.effects.acted(aid.slip_fault, f"{aid.wire} slid {1000 * aid.slip_total_m:.1f} mm in the fingers")
-            aid.slip_fault = None
+        self._update_grasp()
         for name in self._awake:
             self._wire(name).update_plasticity()
         if self.scene is not None and self.scene.rope is not None:
@@ -258,6 +252,23 @@ class PyBulletBackend:
 
     def time_s(self) -> float:
         return self._time_s
+
+    def set_time_step(self, time_step_s: float) -> None:
+        """Change the physics step (e.g. finer while in contact); the tick stays the runner's."""
+        if not 1e-4 <= time_step_s <= self.period_s:
+            raise BackendError(f"time step {time_step_s:g} s: expected 1e-4 s up to the tick, {self.period_s:g} s")
+        self.time_step_s = float(time_step_s)
+        p.setTimeStep(self.time_step_s, physicsClientId=self.client)
+        # Bullet keeps a motor's force cap as an impulse (cap × the step when it was set):
+        # unless every motor is set again, a 3 N grip squeezes with 10 N at 1/1000 s (measured)
+        # and a wire's yield moment triples.
+        self._drive_arm(self._arm_previous)
+        self._drive_fingers()
+        if self.scene is not None:
+            for slot in self.scene.wires.values():
+                slot.wire.drive()
+            if self.scene.rope is not None:
+                self.scene.rope.drive()
 
     def safe_stop(self) -> None:
         """Hold the arm where it is (zero velocity) and keep the gripper as it is."""
@@ -365,7 +376,9 @@ class PyBulletBackend:
         assert self.scene is not None
         return self.scene.rope if name == "rope" else self.scene.wires[name].wire
 
-    def _update_grasp_aid(self) -> None:
+    def _update_grasp(self) -> None:
+        """Note the grasp once both pads touch one wire and the fingers have stopped for
+        20 ms (the wire is then held by the pads' friction alone, sim/grasp.py)."""
         if self._grasp is not None or self._finger_force <= 0:
             return
         closing = self._finger_target < FINGER_MAX_M - 1e-4
@@ -390,73 +403,37 @@ class PyBulletBackend:
             return
         name = sorted(held)[0]
         wire = self._wire(name)
-        # The wire link carrying most of the pad's load is the one the aid holds.
-        loads: dict[int, float] = {}
-        for contact in left:
-            if contact[2] == wire.body:
-                loads[contact[4]] = loads.get(contact[4], 0.0) + contact[9]
-        link = max(loads, key=loads.get)
-        pad_state = p.getLinkState(
-            self.robot.body, self.pad_link, computeForwardKinematics=True, physicsClientId=self.client
-        )
-        # Constraint frames are relative to each link's centre of mass, not its URDF frame.
-        if link >= 0:
-            link_state = p.getLinkState(wire.body, link, computeForwardKinematics=True, physicsClientId=self.client)
-            link_pos, link_orn = link_state[0], link_state[1]
-        else:
-            link_pos, link_orn = p.getBasePositionAndOrientation(wire.body, physicsClientId=self.client)
-        inverse = p.invertTransform(link_pos, link_orn)
-        pad_in_link = p.multiplyTransforms(inverse[0], inverse[1], pad_state[0], pad_state[1])
-        constraint = p.createConstraint(
-            self.robot.body,
-            self.pad_link,
-            wire.body,
-            link,
-            # Prismatic along the pad's normal: the aid holds what friction holds (sliding
-            # along the pad and turning), while the squeeze stays with the fingers, so the
-            # pad's contact forces, and so the taxels, are the fingers' own.
-            p.JOINT_PRISMATIC,
-            [0, 1, 0],
-            parentFramePosition=[0, 0, 0],
-            childFramePosition=pad_in_link[0],
-            childFrameOrientation=pad_in_link[1],
-            physicsClientId=self.client,
-        )
-        # No stronger than the friction of both pads could hold.
-        p.changeConstraint(constraint, maxForce=2 * GRASP_FRICTION * self._finger_force, physicsClientId=self.client)
-        self._grasp = _GraspAid(name, link, constraint, np.array(pad_in_link[0]), pad_in_link[1])
+        link = held_link([c for c in left if c[2] == wire.body])
+        pad = self.link_pose("tactile_pad")
+        in_pad = np.linalg.inv(pad) @ link_com_pose(self.client, wire.body, link)
+        self._grasp = Grasp(name, link, self._time_s, in_pad)
         slip = self.effects.slip_m(name)
         if slip is not None:
-            self._grasp.slip_fault, self._grasp.slip_left_m = slip
-            self._grasp.slip_total_m = slip[1]
+            self._grasp.slip_fault, self._grasp.slip_m = slip
         self._set_asleep(name, False)
 
     def _apply_slip(self) -> None:
-        """grasp_slip: once the grasped wire is carried, it slides in the fingers."""
-        aid = self._grasp
-        if aid is None or aid.slip_left_m <= 0:
+        """grasp_slip: while the arm carries the grasped wire, a snag pulls it through the
+        fingers (sim/grasp.py) until it has slid the fault's distance."""
+        grasp = self._grasp
+        if grasp is None or grasp.slip_fault is None:
             return
-        speed = np.linalg.norm(
-            p.getLinkState(self.robot.body, self.pad_link, computeLinkVelocity=True, physicsClientId=self.client)[6]
+        wire = self._wire(grasp.wire)
+        pad = self.link_pose("tactile_pad")
+        normal = sum(c[9] for c in self._pad_contacts(self.pad_link) if c[2] == wire.body)
+        normal += sum(c[9] for c in self._pad_contacts(self.right_pad_link) if c[2] == wire.body)
+        speed = float(
+            np.linalg.norm(
+                p.getLinkState(self.robot.body, self.pad_link, computeLinkVelocity=True, physicsClientId=self.client)[6]
+            )
         )
-        if speed < 0.01:
-            return  # it slides while the arm carries it
-        step = min(aid.slip_left_m, 0.01 * self.time_step_s)  # 10 mm/s along the wire
-        aid.slip_left_m -= step
-        # Sliding towards the wire's root: the grasp point moves to the ferrule side.
-        aid.pivot_child = aid.pivot_child + np.array([step, 0.0, 0.0])
-        p.changeConstraint(
-            aid.constraint,
-            jointChildPivot=aid.pivot_child.tolist(),
-            jointChildFrameOrientation=aid.orientation_child,
-            maxForce=2 * GRASP_FRICTION * self._finger_force,
-            physicsClientId=self.client,
-        )
+        apply_snag(self.client, grasp, wire, pad, normal, speed)
+        if not grasp.sliding():
+            self.effects.acted(grasp.slip_fault, f"{grasp.wire} slid {1000 * grasp.slid_m:.1f} mm in the fingers")
+            grasp.slip_fault = None
 
     def _release(self) -> None:
-        if self._grasp is not None:
-            p.removeConstraint(self._grasp.constraint, physicsClientId=self.client)
-            self._grasp = None
+        self._grasp = None
         self._stopped_since = None
 
     @property
@@ -500,7 +477,7 @@ class PyBulletBackend:
             computeForwardKinematics=True,
             physicsClientId=self.client,
         )
-        return _pq(state[4], state[5])
+        return matrix(state[4], state[5])
 
     def link_pose(self, link_name: str) -> np.ndarray:
         state = p.getLinkState(
@@ -509,7 +486,7 @@ class PyBulletBackend:
             computeForwardKinematics=True,
             physicsClientId=self.client,
         )
-        return _pq(state[4], state[5])
+        return matrix(state[4], state[5])
 
     def pad_contacts(self) -> list[PadContact]:
         """Contacts on the tactile pad, in the pad frame (the sensor model's input).

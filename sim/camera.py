@@ -26,6 +26,8 @@ import pybullet as p
 
 from wiring_bt.backend import CameraFrame
 
+from .poses import matrix
+
 # Where the rasteriser samples pixel (u, v), in continuous image coordinates measured from the
 # top-left image corner (x right, y down, one unit per pixel). Measured in PyBullet 3.2.7 by
 # sweeping a straight edge across the image in 0.02 px steps (tests/test_camera.py keeps it):
@@ -368,14 +370,6 @@ def black_frame(frame: CameraFrame) -> CameraFrame:
     return replace(frame, image_rgb=np.zeros_like(frame.image_rgb), depth_m=None, segmentation=None)
 
 
-def _matrix_from_pybullet(position: Any, quaternion_xyzw: Any, client_id: int) -> np.ndarray:
-    rotation = p.getMatrixFromQuaternion(quaternion_xyzw, physicsClientId=client_id)
-    matrix = np.eye(4)
-    matrix[:3, :3] = np.reshape(rotation, (3, 3))
-    matrix[:3, 3] = position
-    return matrix
-
-
 def _frozen_pose(name: str, matrix: np.ndarray) -> np.ndarray:
     matrix = np.array(matrix, dtype=float)
     if matrix.shape != (4, 4):
@@ -412,11 +406,11 @@ class LinkMount:
             state = p.getLinkState(
                 self.body_id, self.link_index, computeForwardKinematics=True, physicsClientId=client_id
             )
-            return _matrix_from_pybullet(state[4], state[5], client_id)
+            return matrix(state[4], state[5])
         position, orientation = p.getBasePositionAndOrientation(self.body_id, physicsClientId=client_id)
-        T_world_com = _matrix_from_pybullet(position, orientation, client_id)
+        T_world_com = matrix(position, orientation)
         dynamics = p.getDynamicsInfo(self.body_id, -1, physicsClientId=client_id)
-        T_link_com = _matrix_from_pybullet(dynamics[3], dynamics[4], client_id)
+        T_link_com = matrix(dynamics[3], dynamics[4])
         return T_world_com @ np.linalg.inv(T_link_com)
 
 

@@ -53,6 +53,8 @@ _SCHEMA: dict[str, Any] = {
         "blocks": _INT,
         "hole_size": _NUM,
         "hole_depth": _NUM,
+        "axis_deg": _NUM,
+        "row_deg": _NUM,
         "uncertainty": {"mm": _NUM, "deg": _NUM},
     },
     "rope": {
@@ -461,10 +463,13 @@ def build_switchgear(
     rail = config["din_rail"]
     unc = rail["uncertainty"] if draw.placement else {"mm": 0.0, "deg": 0.0}
     first = np.array(rail["first_hole"], dtype=float)
+    # The hole axis (x, into the block) points along axis_deg; the blocks stand in a row
+    # along row_deg (headings about the vertical).
+    axis = rot_z(math.radians(rail.get("axis_deg", 90.0)))
+    row = rot_z(math.radians(rail.get("row_deg", 0.0)))[:, 0]
     for block in range(rail["blocks"]):
         name = f"{rail['name']}.{block + 1}"
-        # Hole axis (x) along +y: the wire goes in moving away from the rack.
-        nominal = transform(rot_z(math.pi / 2), first + np.array([block * rail["pitch"], 0.0, 0.0]))
+        nominal = transform(axis, first + row * block * rail["pitch"])
         true = effects.terminal_pose(name, _perturb(place_rng, nominal, unc["mm"], unc["deg"]), rot_z)
         body = _terminal_block(client, true, rail["hole_size"], rail["hole_depth"])
         scene.terminals[name] = Terminal(name, nominal, true, body)

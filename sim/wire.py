@@ -21,6 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 
+from .poses import matrix, position_quaternion
+
 # Rotates a shape's z axis (PyBullet capsules and cylinders) onto the link's x axis.
 _Z_TO_X = p.getQuaternionFromEuler([0.0, math.pi / 2, 0.0])
 
@@ -62,7 +64,9 @@ class WireSpec:
     kd: float = 1.0
     inertia_scale: float = 1000.0
     lateral_friction: float = 0.8
-    spinning_friction: float = 0.3
+    # None: Bullet turns spinning friction into a torque of its own at every contact point
+    # (spin_a·μ_b + spin_b·μ_a per point, measured), torsion beyond the line contact's Coulomb.
+    spinning_friction: float = 0.0
     ferrule_rgba: tuple[float, float, float, float] = (0.75, 0.75, 0.72, 1.0)  # tinned copper
     defective: bool = False  # a bad-crimped ferrule (the detector's second class, thesis §2.5.1)
 
@@ -236,7 +240,7 @@ class Wire:
         # createMultiBody places the base's link frame; getBasePositionAndOrientation and
         # resetBasePositionAndOrientation speak of its centre of mass, half a segment along x.
         self._base_com_offset = np.array([length / 2, 0.0, 0.0])
-        position, orientation = _pose_to_pq(root_pose)
+        position, orientation = position_quaternion(root_pose)
         self.body = p.createMultiBody(
             baseMass=seg_mass,
             baseCollisionShapeIndex=capsule,
@@ -264,6 +268,11 @@ class Wire:
         for link, inertia in enumerate(inertias):
             # shared/notes: localInertiaDiagonal without mass= sets the mass to NaN.
             p.changeDynamics(self.body, link, mass=masses[link], localInertiaDiagonal=inertia, physicsClientId=client)
+        # Damping is body-wide: on the base alone. On a multibody *link*, changeDynamics
+        # drops the whole call, friction included, when it carries linearDamping or
+        # angularDamping (measured: the links kept friction 0.5 and spinning 0), so friction
+        # goes to every link in calls of its own.
+        p.changeDynamics(self.body, -1, linearDamping=0.04, angularDamping=0.04, physicsClientId=client)
         for link in [-1, *range(count)]:
             p.changeDynamics(
                 self.body,
@@ -271,16 +280,15 @@ class Wire:
                 lateralFriction=spec.lateral_friction,
                 spinningFriction=spec.spinning_friction,
                 rollingFriction=1e-4,  # shared/notes: stops the chain rolling and drifting
-                linearDamping=0.04,
-                angularDamping=0.04,
                 physicsClientId=client,
             )
         for joint, angle in zip(self.joint_indices, self.rest, strict=True):
             p.resetJointState(self.body, joint, angle, physicsClientId=client)
-        self._drive()
+        self.drive()
 
     # shape ---------------------------------------------------------------------------------
-    def _drive(self) -> None:
+    def drive(self) -> None:
+        """Set every joint's motor: the rest angles, the bending gains, the yield moment as its cap."""
         n = len(self.joint_indices)
         p.setJointMotorControlArray(
             self.body,
@@ -296,7 +304,7 @@ class Wire:
 
     def place(self, root_pose: np.ndarray) -> None:
         """Move the whole wire, shape kept, so that its root frame is at ``root_pose``."""
-        position, orientation = _pose_to_pq(root_pose)
+        position, orientation = position_quaternion(root_pose)
         position = (np.asarray(root_pose)[:3, :3] @ self._base_com_offset + position).tolist()
         p.resetBasePositionAndOrientation(self.body, position, orientation, physicsClientId=self.client)
         p.resetBaseVelocity(self.body, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
@@ -318,7 +326,7 @@ class Wire:
         if not over.any():
             return False
         self.rest[over] = angles[over] - np.sign(deviation[over]) * limit
-        self._drive()
+        self.drive()
         return True
 
     def set_rest_shape(self, rest_angles: Sequence[float], reset: bool = True) -> None:
@@ -327,13 +335,13 @@ class Wire:
         if reset:
             for joint, angle in zip(self.joint_indices, self.rest, strict=True):
                 p.resetJointState(self.body, joint, angle, physicsClientId=self.client)
-        self._drive()
+        self.drive()
 
     # where things are ----------------------------------------------------------------------
     def ferrule_pose(self) -> np.ndarray:
         """(4, 4) world pose of the ferrule: origin at its root end, x out of the tip."""
         state = p.getLinkState(self.body, self.ferrule_link, computeForwardKinematics=True, physicsClientId=self.client)
-        return _pq_to_pose(state[4], state[5])
+        return matrix(state[4], state[5])
 
     def tip_position(self) -> np.ndarray:
         """World position of the ferrule's tip, (3,) m."""
@@ -342,7 +350,7 @@ class Wire:
 
     def root_pose(self) -> np.ndarray:
         """(4, 4) world pose of the wire's root frame."""
-        pose = _pq_to_pose(*p.getBasePositionAndOrientation(self.body, physicsClientId=self.client))
+        pose = matrix(*p.getBasePositionAndOrientation(self.body, physicsClientId=self.client))
         pose[:3, 3] -= pose[:3, :3] @ self._base_com_offset
         return pose
 
@@ -384,17 +392,3 @@ class Wire:
             state = p.getLinkState(self.body, link, computeLinkVelocity=True, physicsClientId=self.client)
             speeds.append(np.linalg.norm(state[6]))
         return float(max(speeds))
-
-
-def _pose_to_pq(pose: np.ndarray) -> tuple[list[float], list[float]]:
-    from wiring_bt.backend import Pose
-
-    q = Pose.from_matrix(pose).quaternion_xyzw
-    return pose[:3, 3].tolist(), q.tolist()
-
-
-def _pq_to_pose(position: Sequence[float], quaternion: Sequence[float]) -> np.ndarray:
-    pose = np.eye(4)
-    pose[:3, :3] = np.array(p.getMatrixFromQuaternion(quaternion)).reshape(3, 3)
-    pose[:3, 3] = position
-    return pose

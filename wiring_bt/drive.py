@@ -65,6 +65,11 @@ class Driver:
         self.backend.command_gripper(width_m, force_n)
         self.wait(settle_s)
 
+    def resync(self) -> None:
+        """Start the motion layer again from where the arm is (after setpoints were sent
+        around it, straight to the backend)."""
+        self.motion = make_motion(self.backend, self.period_s)
+
     def teleport(self, q: np.ndarray) -> None:
         """Put the arm at ``q`` at once (simulators only: ``reset_arm``), motion state included."""
         self.backend.reset_arm(q)

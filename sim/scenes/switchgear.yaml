@@ -23,9 +23,15 @@ wires:
   - {name: D1, diameter: 0.002, colour: [0.85, 0.85, 0.85], ferrule: bad}
 din_rail:
   name: X1
-  # Terminal blocks in a row along x, their 5 mm square holes facing -y (towards the rack).
-  first_hole: [0.36, 0.32, 0.12]
+  # Terminal blocks in a row along +y (row_deg 90), their 5 mm square holes facing +x:
+  # the wire goes in moving -x (axis_deg 180), the way its tip already points on the rack,
+  # so the wrist keeps its grasp turn. (Holes facing the rack, -y, needed a 90° turn of the
+  # hand and left joint 7 or 6 within 0.01 rad of a limit; here every joint keeps >= 0.36
+  # rad of margin at every approach, rolled ±30° about the hole axis, offset up to 3 mm.)
+  first_hole: [0.36, 0.20, 0.10]
   pitch: 0.03
+  axis_deg: 180.0
+  row_deg: 90.0
   blocks: 4
   hole_size: 0.005
   hole_depth: 0.012
