@@ -78,9 +78,9 @@ def position_errors(wires: list[str], views: list[int], paths: list[str], seed: 
 
 
 def detector_figures(images: int, seed: int) -> dict:
+    from sim.training.detector_data import generate_dataset
+    from sim.training.train_detector import evaluate_detector
     from skills.learning.detector import load_detector
-    from skills.learning.detector_data import generate_dataset
-    from skills.learning.train_detector import evaluate_detector
 
     held_out = generate_dataset(images, seed=seed, progress=False)
     return evaluate_detector(load_detector(), held_out.images, held_out.labels)
@@ -90,8 +90,8 @@ def classifier_figures(grasps: int, on_ferrule: int, seed: int) -> dict:
     """Precision and recall on ``grasps`` new grasps drawn as the training set's are, by kind;
     and, apart, the share of ``on_ferrule`` grasps (pads wholly on the ferrule) that touch
     catches, the band a flat pad cannot tell from a good grasp."""
+    from sim.training.train_grasp import collect_grasps, metrics_of_shipped, precision_recall_bad, recall_by_kind
     from skills.learning.grasp_classifier import good_probability, load_classifier
-    from skills.learning.train_grasp import collect_grasps, metrics_of_shipped, precision_recall_bad, recall_by_kind
 
     model, threshold = load_classifier(), metrics_of_shipped()["threshold"]
     samples = collect_grasps(grasps, seed, progress=False)

@@ -9,13 +9,20 @@ import numpy as np
 import pytest
 import torch
 
-from skills.learning.detector import WEIGHTS, TerminalDetector, detect, load_detector, nms, square_iou
-from skills.learning.detector_data import (
+from sim.training.detector_data import (
     LABEL_COLUMNS,
     DetectorDataset,
     generate_dataset,
     generate_episode,
 )
+from sim.training.train_detector import (
+    _average_precision,
+    _build_targets,
+    _flip_labels,
+    detection_loss,
+    fit,
+)
+from skills.learning.detector import WEIGHTS, TerminalDetector, detect, load_detector, nms, square_iou
 from skills.learning.loop import (
     BIN_RAD,
     CLASS_BAD,
@@ -26,13 +33,6 @@ from skills.learning.loop import (
     bin_count,
     f_o2u,
     f_u2o,
-)
-from skills.learning.train_detector import (
-    _average_precision,
-    _build_targets,
-    _flip_labels,
-    detection_loss,
-    fit,
 )
 
 

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from skills.learning import cache
-from skills.learning.detector_data import DATASET_VERSION, dataset_cache_path
+from sim.training import cache
+from sim.training.detector_data import DATASET_VERSION, dataset_cache_path
 
 
 def test_the_digest_follows_the_labelling_code(tmp_path) -> None:

@@ -360,7 +360,7 @@ def test_straight_terminal_over_the_full_circle(scene: str) -> None:
 
 
 LOOKS = {
-    # The detector's box is 2.5 ferrule lengths (skills/learning/detector_data.py): from 12 to
+    # The detector's box is 2.5 ferrule lengths (sim/training/detector_data.py): from 12 to
     # 80 px; a third of the default is a 32 px box with a 2.7 px wire.
     "half size": DEFAULT_LOOK.scaled(0.5),
     "a third": DEFAULT_LOOK.scaled(1 / 3),

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 from sim.harness import World
+from sim.training.grasp_data import GraspSample
+from sim.training.train_grasp import fit, out_of_fold_good_probability, precision_recall_bad
 from skills.correct_pose import correction_about_y
 from skills.detect_terminal import view_path
 from skills.grasp import grasp_target
 from skills.learning.grasp_classifier import GraspClassifier, good_probability
-from skills.learning.grasp_data import GraspSample
-from skills.learning.train_grasp import fit, out_of_fold_good_probability, precision_recall_bad
 from skills.perception.side_view import admissible, measure_in_gripper
 from skills.perception.terminal_frame import NoTerminal
 

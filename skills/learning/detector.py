@@ -343,5 +343,5 @@ def load_detector(path: Path | None = None) -> TerminalDetector:
     """
     resolved = Path(path or WEIGHTS).resolve()
     if not resolved.exists():
-        raise FileNotFoundError(f"no detector weights at {resolved} (train: python -m skills.learning.train_detector)")
+        raise FileNotFoundError(f"no detector weights at {resolved} (train: wiring-bt train detector)")
     return _load_cached(str(resolved))

@@ -2,7 +2,7 @@
 
 Hidden layers of 16, 8 and 2 neurons (thesis §2.5.3), then two logits (bad, good). Trained
 on self-labelled simulated grasps: the label ĥ is whether the side camera sees the terminal
-inside the admissible region (:mod:`skills.learning.grasp_data`).
+inside the admissible region (:mod:`sim.training.grasp_data`).
 """
 
 from __future__ import annotations

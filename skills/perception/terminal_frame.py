@@ -57,7 +57,7 @@ EntrySide = Literal["left", "right", "top", "bottom"]
 # median keeps the background while the wire covers under half the block; a long straight
 # wire of width w at 45° covers ≈ 1.4 w / block of it, so 0.5 admits w up to ≈ 0.17 side
 # (tests/test_perception.py: 16 px insulation with a 22 px ferrule in a 96 px box). The
-# detector's box is 2.5 ferrule lengths (skills/learning/detector_data.py), so a ferrule is
+# detector's box is 2.5 ferrule lengths (sim/training/detector_data.py), so a ferrule is
 # 0.06–0.09 side wide, and TinyRenderer draws the sim's fatter, up to ≈ 0.14 side. Smaller
 # blocks follow shading and texture more closely; the wire's width bounds them from below.
 BLOCK_FRACTION = 0.5

@@ -22,13 +22,12 @@ from typing import Any
 
 import numpy as np
 
+from skills.grasp import grasp_target
+from skills.perception.side_view import admissible, measure_in_gripper
+from skills.perception.terminal_frame import NoTerminal
 from wiring_bt.backend import BackendConfig
 from wiring_bt.drive import Driver
 from wiring_bt.faults import FaultPlan
-
-from ..grasp import grasp_target
-from ..perception.side_view import admissible, measure_in_gripper
-from ..perception.terminal_frame import NoTerminal
 
 # The admissible region the labels use: the working region of thesis §2.6 (m within ±20°,
 # d ≤ 50 mm) and a terminal protruding beyond the fingers (d ≥ 20 mm).

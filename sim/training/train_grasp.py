@@ -17,8 +17,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from skills.learning.grasp_classifier import WEIGHTS, GraspClassifier, good_probability, save_classifier
+
 from .cache import cache_dir, sources_digest
-from .grasp_classifier import WEIGHTS, GraspClassifier, good_probability, save_classifier
 from .grasp_data import GraspSample, collect_grasp
 
 HELD_OUT_SHARE = 0.25
@@ -43,7 +44,7 @@ def collect_grasps(
     count: int, seed: int, workers: int = 2, progress: bool = True, kind: str | None = None
 ) -> list[GraspSample]:
     """``count`` grasps, worlds ``seed * 100000 + k``, in ``workers`` processes; of random
-    kinds, or all of ``kind`` (see :func:`skills.learning.grasp_data.collect_grasp`)."""
+    kinds, or all of ``kind`` (see :func:`sim.training.grasp_data.collect_grasp`)."""
     jobs = [(seed * 100000 + k, kind) for k in range(count)]
     if workers <= 1:
         return [_collect(job) for job in tqdm(jobs, desc="grasps", disable=not progress)]
@@ -135,8 +136,12 @@ def train_grasp_classifier(
     if collected:
         samples = collect_grasps(grasps, seed, workers)
         _save(cache, samples)
-    split = round(len(samples) * (1 - HELD_OUT_SHARE))
-    train, held_out = samples[:split], samples[split:]
+    # A grasp whose wire had left the fingers before the side camera saw it is no grasp at
+    # all: counted apart, kept out of both sets.
+    lost = [s for s in samples if s.lost]
+    kept = [s for s in samples if not s.lost]
+    split = round(len(kept) * (1 - HELD_OUT_SHARE))
+    train, held_out = kept[:split], kept[split:]
     unseen = out_of_fold_good_probability(train, seed, epochs)
     good_unseen = [p for p, s in zip(unseen, train, strict=True) if s.good]
     threshold = float(min(0.5, max(1e-4, min(good_unseen, default=0.5) * 0.9)))
@@ -144,6 +149,10 @@ def train_grasp_classifier(
     oof_bad = np.array([not s.good for s in train])
     figures = {
         "grasps": grasps,
+        "lost": len(lost),
+        "lost_by_kind": {
+            kind: sum(1 for s in lost if s.intended == kind) for kind in sorted({s.intended for s in lost})
+        },
         "seed": seed,
         "threshold": round(threshold, 4),
         "threshold_from": f"{FOLDS}-fold out-of-fold P(good) of the good training grasps",
@@ -163,16 +172,16 @@ def train_grasp_classifier(
 
 def _sources_digest() -> str:
     """The cache's key: the world, the arm's motion, the grasp and the side camera's labelling."""
+    import skills.grasp
     import wiring_bt.motion
+    from skills import perception
 
-    from .. import perception
-
-    skills_dir, perception_dir = Path(__file__).parents[1], Path(perception.__file__).parent
+    perception_dir = Path(perception.__file__).parent
     motion_dir = Path(wiring_bt.motion.__file__).parent
     return sources_digest(
         [
-            skills_dir / "learning" / "grasp_data.py",
-            skills_dir / "grasp.py",
+            Path(__file__).parent / "grasp_data.py",
+            Path(skills.grasp.__file__),
             perception_dir / "side_view.py",
             perception_dir / "terminal_frame.py",
             perception_dir / "geometry.py",
@@ -193,6 +202,8 @@ def _save(path: Path, samples: list[GraspSample]) -> None:
         wire=np.array([s.wire for s in samples]),
         intended=np.array([s.intended for s in samples]),
         intended_distance=np.array([s.intended_distance_m for s in samples]),
+        pad_load=np.array([s.pad_load_n for s in samples]),
+        lost=np.array([s.lost for s in samples]),
     )
 
 
@@ -200,8 +211,8 @@ def _load(path: Path) -> list[GraspSample] | None:
     try:
         data = np.load(path)
         return [
-            GraspSample(t, bool(g), float(d), float(a), str(w), str(i), float(di))
-            for t, g, d, a, w, i, di in zip(
+            GraspSample(t, bool(g), float(d), float(a), str(w), str(i), float(di), float(load), bool(lost))
+            for t, g, d, a, w, i, di, load, lost in zip(
                 data["taxels"],
                 data["good"],
                 data["distance"],
@@ -209,6 +220,8 @@ def _load(path: Path) -> list[GraspSample] | None:
                 data["wire"],
                 data["intended"],
                 data["intended_distance"],
+                data["pad_load"],
+                data["lost"],
                 strict=True,
             )
         ]

@@ -35,8 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from ..perception.geometry import project
-from .loop import CLASS_BAD, CLASS_GOOD, angle_of
+from skills.learning.loop import CLASS_BAD, CLASS_GOOD, angle_of
+from skills.perception.geometry import project
 
 __all__ = [
     "LABEL_COLUMNS",
@@ -502,15 +502,18 @@ def generate_dataset(
 
 def dataset_cache_path(images: int, seed: int, cache_dir: Path | None = None) -> Path:
     """Where the dataset of (images, seed) is cached: named by a digest of the world and of
-    this labelling (:mod:`skills.learning.cache`), so a simulator change regenerates it.
+    this labelling (:mod:`sim.training.cache`), so a simulator change regenerates it.
 
-    ``cache_dir`` defaults to :func:`skills.learning.cache.cache_dir`.
+    ``cache_dir`` defaults to :func:`sim.training.cache.cache_dir`.
     """
+    import skills.learning.loop
+    import skills.perception.geometry
+
     from . import cache
 
     folder = Path(cache_dir) if cache_dir is not None else cache.cache_dir()
-    here = Path(__file__).parent
-    digest = cache.sources_digest([Path(__file__), here / "loop.py", here.parent / "perception" / "geometry.py"])
+    labelling = [Path(__file__), Path(skills.learning.loop.__file__), Path(skills.perception.geometry.__file__)]
+    digest = cache.sources_digest(labelling)
     return folder / f"detector_data_v{DATASET_VERSION}_n{images}_s{seed}_{digest}.npz"
 
 

@@ -1,6 +1,6 @@
 """Train and evaluate the terminal detector on self-labelled simulated views (thesis §2.5.1, ch. 3).
 
-The default run (``python -m skills.learning.train_detector``) produces the shipped
+The default run (``wiring-bt train detector``) produces the shipped
 ``weights/detector.pt`` and its metrics ``weights/detector.json``: 3000 self-labelled images
 of 150 randomised scenes, the last 15 % of the scenes (other scene seeds) held out, trained
 deterministically on the CPU (fixed seeds and thread count, deterministic algorithms), and
@@ -27,9 +27,18 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .detector import OFFSET_RANGE, STRIDE, WEIGHTS, TerminalDetector, detect_batch, save_detector, square_iou
+from skills.learning.detector import (
+    OFFSET_RANGE,
+    STRIDE,
+    WEIGHTS,
+    TerminalDetector,
+    detect_batch,
+    save_detector,
+    square_iou,
+)
+from skills.learning.loop import CLASS_NAMES, NUM_CLASSES, f_o2u
+
 from .detector_data import DetectorDataset, load_or_generate
-from .loop import CLASS_NAMES, NUM_CLASSES, f_o2u
 
 __all__ = ["detection_loss", "evaluate_detector", "fit", "train_detector"]
 
@@ -388,7 +397,7 @@ def train_detector(
         out: weights path (default the shipped :data:`~skills.learning.detector.WEIGHTS`);
             the metrics go next to it as ``.json``.
         progress: tqdm bars.
-        cache_dir: dataset cache folder (see :func:`~skills.learning.detector_data.dataset_cache_path`).
+        cache_dir: dataset cache folder (see :func:`~sim.training.detector_data.dataset_cache_path`).
         workers: data-generation processes.
         fresh_data: regenerate the dataset even if cached (after a simulator change).
 
