@@ -143,6 +143,11 @@ class PyBulletBackend:
         self._kinematics: Any = None  # Pinocchio, for a bad grasp's approach error (made when needed)
         self.scene: Scene | None = None
 
+    @classmethod
+    def check_faults(cls, plan: FaultPlan, config: BackendConfig) -> None:
+        """Refuse, before the run, a fault the scene gives nothing to act on (UserError)."""
+        check_plan(plan, load_scene_file(config.scene or cls.default_scene))
+
     # life cycle ---------------------------------------------------------------------------
     def start(self, faults: FaultPlan) -> None:
         check_plan(faults, self.scene_config)  # UserError: a fault this scene gives nothing to act on
@@ -422,12 +427,10 @@ class PyBulletBackend:
         pad = self.link_pose("tactile_pad")
         normal = sum(c[9] for c in self._pad_contacts(self.pad_link) if c[2] == wire.body)
         normal += sum(c[9] for c in self._pad_contacts(self.right_pad_link) if c[2] == wire.body)
-        speed = float(
-            np.linalg.norm(
-                p.getLinkState(self.robot.body, self.pad_link, computeLinkVelocity=True, physicsClientId=self.client)[6]
-            )
-        )
-        apply_snag(self.client, grasp, wire, pad, normal, speed)
+        c, robot = self.client, self.robot.body
+        pad_velocity = np.array(p.getLinkState(robot, self.pad_link, computeLinkVelocity=True, physicsClientId=c)[6])
+        hand = p.getLinkState(robot, self.wrist_joint, computeLinkVelocity=True, physicsClientId=c)
+        apply_snag(c, grasp, wire, pad, pad_velocity, normal, float(np.linalg.norm(hand[6])))
         if not grasp.sliding():
             self.effects.acted(grasp.slip_fault, f"{grasp.wire} slid {1000 * grasp.slid_m:.1f} mm in the fingers")
             grasp.slip_fault = None

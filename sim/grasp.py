@@ -36,8 +36,10 @@ from wiring_bt.faults import Fault
 from .poses import link_com_pose
 
 PAD_WIRE_FRICTION = 0.8  # μ of the pad/wire pair: pad 1.0 × wire 0.8 (PyBullet multiplies them)
-SNAG_OVER_FRICTION = 1.5  # a snag pulls this many times what friction holds: the wire slides
-SNAG_MIN_SPEED_M_S = 0.01  # it catches only while the arm carries the wire
+SNAG_OVER_FRICTION = 1.5  # a snag pulls at most this many times what friction holds
+SNAG_SLIDE_M_S = 0.01  # ... so that the wire slides through the pads at about this speed
+SNAG_GAIN = 0.2
+SNAG_MIN_SPEED_M_S = 0.01  # it catches only while the arm carries the wire (the hand moves)
 
 
 @dataclass
@@ -84,16 +86,23 @@ def held_link(contacts: list[tuple[Any, ...]]) -> int:
     return max(loads, key=loads.get)
 
 
-def apply_snag(client: int, grasp: Grasp, wire: Any, pad: np.ndarray, normal_n: float, speed_m_s: float) -> None:
-    """One physics sub-step of ``grasp_slip``: pull the held link along the wire towards its
-    root with more than friction can hold, while the arm moves; update how far it slid."""
+def apply_snag(
+    client: int, grasp: Grasp, wire: Any, pad: np.ndarray, pad_velocity: np.ndarray, normal_n: float, hand_speed: float
+) -> None:
+    """One physics sub-step of ``grasp_slip``: while the arm carries the wire, its trailing
+    length catches and pulls it along its axis towards the root, just past what friction
+    holds, so that it slides through the pads at about SNAG_SLIDE_M_S; update how far it slid."""
     link_in_pad = np.linalg.inv(pad) @ link_com_pose(client, wire.body, grasp.link)
     grasp.slid_m = float(abs(link_in_pad[0, 3] - grasp.link_in_pad[0, 3]))  # pad x: along the wire
-    if not grasp.sliding() or speed_m_s < SNAG_MIN_SPEED_M_S:
+    if not grasp.sliding() or hand_speed < SNAG_MIN_SPEED_M_S:
         return
     com = link_com_pose(client, wire.body, grasp.link)
     to_root = -com[:3, 0]  # the wire's links point from the root to the tip
-    pull = SNAG_OVER_FRICTION * PAD_WIRE_FRICTION * normal_n
+    state = p.getLinkState(wire.body, grasp.link, computeLinkVelocity=True, physicsClientId=client)
+    sliding = float((np.array(state[6]) - pad_velocity) @ to_root)
+    # Friction's limit, and a little more or less to keep the slide near its speed.
+    share = 1.0 + SNAG_GAIN * (SNAG_SLIDE_M_S - sliding) / SNAG_SLIDE_M_S
+    pull = float(np.clip(share, 0.5, SNAG_OVER_FRICTION)) * PAD_WIRE_FRICTION * normal_n
     p.applyExternalForce(
         wire.body, grasp.link, (to_root * pull).tolist(), com[:3, 3].tolist(), p.WORLD_FRAME, physicsClientId=client
     )

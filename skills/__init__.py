@@ -11,13 +11,13 @@ from wiring_bt.registry import Registry
 from .base import Skill, SkillFailure
 from .correct_pose import CorrectPose
 from .detect_terminal import DetectTerminal
-from .grasp import GraspWire, VerifyGrasp
+from .grasp import GraspWire, PlaceWire, VerifyGrasp
 from .motion import MOTION_SKILLS
 
 __all__ = ["SKILLS", "Skill", "SkillFailure", "register"]
 
 # Skill classes in the order `wiring-bt skills` lists them.
-SKILLS: tuple[type[Skill], ...] = (*MOTION_SKILLS, DetectTerminal, GraspWire, VerifyGrasp, CorrectPose)
+SKILLS: tuple[type[Skill], ...] = (*MOTION_SKILLS, DetectTerminal, GraspWire, VerifyGrasp, CorrectPose, PlaceWire)
 
 
 def register(registry: Registry) -> None:

@@ -134,3 +134,80 @@ class VerifyGrasp(MotionSkill):
         self.backend.command_gripper(0.02, 20.0)
         yield from self.sleep(0.4)
         yield from self.move_by([0.0, 0.0, retract_m], speed_m_s=0.1)
+
+
+# Let go: the pad reads less than this share of what it read holding the wire, and below
+# the unloaded floor (a grasp leaves offsets in the silicone: an empty pad reads up to ~0.5 N
+# until the next tare, sim/tactile.py).
+RELEASED_SHARE, RELEASED_FLOOR_N = 0.2, 0.6
+HELD_ABOVE_N = 1.0  # holding a wire: the pad reads at least this
+ARRIVED_WITHIN_M, ARRIVED_WITHIN_DEG = 0.002, 2.0
+
+
+class PlaceWire(MotionSkill, GripperSkill):
+    """Put the held wire down at a pose and check, by the robot's own sensing, that it let
+    go there: the arm really reached the pose (joint encoders), the pad unloaded when the
+    fingers opened, and stayed unloaded as they rose (the wire did not come along)."""
+
+    NAME = "place_wire"
+    PARAMS = (
+        Param("pose", "any", "{grasp_pose}", "the TCP pose to let go at (a Pose or a scene name)"),
+        Param("offset_m", "list", [0.0, 0.0, 0.003], "added to the pose (world), e.g. a little above the rack"),
+        Param("approach_m", "float", 0.05, "come down from this far above", minimum=0.0, maximum=0.2),
+        Param("width_m", "float", 0.02, "opening to let go", minimum=0.005, maximum=0.075),
+        Param("retract_m", "float", 0.06, "rise this far after letting go", minimum=0.0, maximum=0.2),
+    )
+
+    def run(
+        self, pose: Any, offset_m: list[float], approach_m: float, width_m: float, retract_m: float
+    ) -> Iterator[None]:
+        from wiring_bt.motion.kinematics import Unreachable
+
+        held = self._pad_load()
+        if held < HELD_ABOVE_N:
+            raise SkillFailure(f"nothing in the fingers to put down (the pad reads {held:.2f} N)")
+        released_below = max(RELEASED_FLOOR_N, RELEASED_SHARE * held)
+        target = self.resolve_pose(pose)
+        target[:3, 3] += np.asarray(offset_m, dtype=float)
+        above = target.copy()
+        above[2, 3] += approach_m
+        try:
+            yield from self.follow(self.motion.move_to_pose(above))
+            yield from self.follow(self.motion.move_linear(target, speed_m_s=0.05))
+        except Unreachable as exc:
+            raise SkillFailure(f"cannot reach the place to put the wire down: {exc.reason}") from None
+        # Where the arm really is (encoders), not where it was told to go.
+        reached = self.motion.kinematics.frame_pose(self.backend.joint_state().positions_rad)
+        off_m = float(np.linalg.norm(reached[:3, 3] - target[:3, 3]))
+        cos = (np.trace(reached[:3, :3].T @ target[:3, :3]) - 1) / 2
+        off_deg = float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+        if off_m > ARRIVED_WITHIN_M or off_deg > ARRIVED_WITHIN_DEG:
+            raise SkillFailure(
+                f"the arm stopped {1000 * off_m:.1f} mm, {off_deg:.1f}° from where the wire goes (blocked?): not let go"
+            )
+        self.backend.command_gripper(width_m, 20.0)
+        yield from self.wait_for_fingers()
+        yield from self.sleep(TACTILE_SETTLE_S)
+        opened = self._pad_load()
+        if opened >= released_below:
+            raise SkillFailure(f"the wire did not leave the fingers: the pad still reads {opened:.2f} N after opening")
+        yield from self.move_by([0.0, 0.0, retract_m], speed_m_s=0.1)
+        yield from self.sleep(TACTILE_SETTLE_S)
+        risen = self._pad_load()
+        self.context.events.emit(
+            "place.released",
+            node_path=self.node_path,
+            tcp_m=[round(float(v), 4) for v in reached[:3, 3]],
+            off_mm=round(1000 * off_m, 2),
+            pad_n_held=round(held, 2),
+            pad_n_open=round(opened, 2),
+            pad_n_risen=round(risen, 2),
+        )
+        if risen >= released_below:
+            raise SkillFailure(f"the wire came up with the fingers: the pad reads {risen:.2f} N after rising")
+
+    def _pad_load(self) -> float:
+        frame = self.backend.tactile()
+        if not frame.valid or not np.all(np.isfinite(frame.taxels_n)):
+            raise SkillFailure("tactile sensor: no valid frame, cannot tell whether the wire was let go")
+        return float(frame.taxels_n.sum())

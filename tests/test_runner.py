@@ -140,15 +140,14 @@ def test_the_backend_is_told_each_for_each_item_and_retry_attempt(tree_file, reg
     result = run_in_process(path, registry, tmp_path, backend="scripted")
     assert result.status == "SUCCESS"
     scopes = [args for call, args in ScriptedBackend.instances[-1].calls if call == "on_scope"]
+    # A try that succeeded stays in scope for the rest of its item; the next item starts clean.
     assert scopes == [
         Scope("W1", "X1.1", None),
         Scope("W1", "X1.1", 1),
         Scope("W1", "X1.1", 2),
-        Scope("W1", "X1.1", None),
         Scope("W2", "X1.2", None),
         Scope("W2", "X1.2", 1),
         Scope("W2", "X1.2", 2),
-        Scope("W2", "X1.2", None),
         Scope(),
     ]
 

@@ -117,3 +117,106 @@ def test_a_grasp_too_far_back_passes_touch_and_is_refused_by_the_side_camera(tre
     assert "the terminal protrudes" in connection["failure_reason"]
     assert "(at most 50 mm)" in connection["failure_reason"]
     assert not [f for f in summary["failures"] if f["node"].endswith("verify_grasp")]
+
+
+# faults act where and when they say (DESIGN §8) -------------------------------------------
+
+
+def acted(summary: dict, name: str) -> int:
+    return next(f["acted"] for f in summary["faults"] if f["name"] == name)
+
+
+def test_a_silent_tactile_sensor_undoes_the_grasp_names_the_sensor_and_the_retry_succeeds(tree_file, tmp_path) -> None:
+    truth = {}
+
+    class Probe(PyBulletBackend):
+        def start(self, faults):
+            super().start(faults)
+            truth["tip"] = self.scene.wires["W1"].wire.tip_position()
+
+        def close(self):
+            truth["tip_after"] = self.scene.wires["W1"].wire.tip_position()
+            super().close()
+
+    result, summary = run_one_wire(tree_file, tmp_path, inject=["tactile_dropout:attempt=1"], backend_class=Probe)
+    assert result.status == "SUCCESS", summary["reason"]
+    assert summary["connections"][0]["attempts"] == 2
+    (failure,) = [f for f in summary["failures"] if f["node"].endswith("verify_grasp")]
+    assert failure["reason"].startswith("tactile sensor: nothing new for")
+    assert acted(summary, "tactile_dropout") == 1  # in attempt 1 only
+    # The grasp was undone (open, retract) before the retry detected the wire again: it saw
+    # the terminal in every view, and the wire ended where it began.
+    detections = [e for e in events(tmp_path) if e["event"] == "detect.terminal"]
+    assert len(detections) == 2 and detections[1]["seen"] == detections[1]["views"]
+    assert np.linalg.norm(truth["tip_after"] - truth["tip"]) < 0.005
+
+
+def test_a_wire_put_back_after_a_retried_bad_grasp_lies_where_it_was(tree_file, tmp_path) -> None:
+    # Issue: after bad_grasp:attempt=1 and a good retry, W1 used to be put back 30 mm
+    # sideways (the old grasp aid held the wire bent; let go, it sprang). place_wire checks
+    # its own release; the truth says where the wire really lies.
+    truth = {}
+
+    class Probe(PyBulletBackend):
+        def start(self, faults):
+            super().start(faults)
+            truth["tip"] = self.scene.wires["W1"].wire.tip_position()
+
+        def close(self):
+            truth["tip_after"] = self.scene.wires["W1"].wire.tip_position()
+            super().close()
+
+    result, summary = run_one_wire(
+        tree_file, tmp_path, inject=["bad_grasp:wire=W1,attempt=1,mode=short"], backend_class=Probe
+    )
+    assert result.status == "SUCCESS", summary["reason"]
+    assert summary["connections"][0]["attempts"] == 2
+    (released,) = [e for e in events(tmp_path) if e["event"] == "place.released"]
+    assert released["off_mm"] < 2.0 and released["pad_n_held"] > 1.0
+    assert released["pad_n_open"] < 0.6 and released["pad_n_risen"] < 0.6
+    assert np.linalg.norm(truth["tip_after"][:2] - truth["tip"][:2]) < 0.004
+
+
+def test_grasp_slip_slides_the_wire_says_so_and_the_side_camera_measures_it(tree_file, tmp_path) -> None:
+    run_one_wire(tree_file, tmp_path / "clean")
+    result, summary = run_one_wire(tree_file, tmp_path, inject=["grasp_slip:wire=W1,mm=8"])
+    assert result.status == "SUCCESS", summary["reason"]
+    (slid,) = [e for e in events(tmp_path) if e["event"] == "fault.acted" and e["fault"].startswith("grasp_slip")]
+    assert "W1 slid" in slid["what"] and acted(summary, "grasp_slip") == 1
+    measured = [e["distance_mm"] for e in events(tmp_path) if e["event"] == "correct.measured"]
+    (clean_measured,) = [
+        json.loads(line)["distance_mm"]
+        for line in (tmp_path / "clean" / "run" / "events.jsonl").read_text().splitlines()
+        if json.loads(line)["event"] == "correct.measured"
+    ]
+    assert clean_measured - measured[0] > 5.0  # the terminal protrudes ~8 mm less
+
+
+def test_an_attempt_limited_fault_acts_only_in_that_try(tree_file, tmp_path) -> None:
+    # The first try succeeds, so grasp_slip:attempt=2 never meets its try: it does not act,
+    # and the summary says so (acted 0) rather than pretending.
+    result, summary = run_one_wire(tree_file, tmp_path, inject=["grasp_slip:wire=W1,attempt=2"])
+    assert result.status == "SUCCESS", summary["reason"]
+    assert acted(summary, "grasp_slip") == 0
+    assert not [e for e in events(tmp_path) if e["event"] == "fault.acted"]
+    unused = [e for e in events(tmp_path) if e["event"] == "fault.unused"]
+    assert [e["fault"] for e in unused] == ["grasp_slip:wire=W1,attempt=2"]
+
+
+@pytest.mark.parametrize(
+    ("fault", "message"),
+    [
+        ("bad_grasp:wire=W9", "scene 'switchgear' has no wire 'W9'"),
+        ("camera_blackout:camera=top", "scene 'switchgear' has no camera 'top' (cameras: hand, side)"),
+        ("hole_misaligned:terminal=X1.9", "scene 'switchgear' has no terminal 'X1.9'"),
+        ("hole_misaligned:wire=W2", "fault 'hole_misaligned' has no key 'wire'"),
+        ("tactile_dropout:attempt=0", "is below the minimum 1"),
+        ("terminal_displaced:mm=nan", "expected a finite number"),
+        ("terminal_displaced:attempt=1", "cannot be limited to one try"),
+    ],
+)
+def test_a_fault_that_cannot_act_is_refused_before_the_run(tmp_path, fault: str, message: str) -> None:
+    result = run_cli("run", "trees/switchgear.yaml", "--inject", fault, "--out", str(tmp_path / "r"), "--quiet")
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert message in result.stdout + result.stderr
+    assert "Traceback" not in result.stderr

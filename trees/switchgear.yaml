@@ -42,9 +42,6 @@ subtrees:
         - correct_pose: {}
         - subtree: put_back
   put_back:
-    sequence:
-      children:
-        - move_to: {pose: "{grasp_pose}", offset_m: [0, 0, 0.05]}
-        - move_linear: {pose: "{grasp_pose}", offset_m: [0, 0, 0.003]}
-        - open_gripper: {width_m: 0.02}
-        - move_linear: {offset_m: [0, 0, 0.06]}
+    # Down where it was grasped, 3 mm above, and let go: place_wire checks by its own
+    # sensing that the arm got there and that the wire left the fingers.
+    place_wire: {pose: "{grasp_pose}", offset_m: [0, 0, 0.003]}

@@ -56,6 +56,10 @@ class ScopeStack:
     """The scope the tree is in, kept by the nodes that open one (``for_each`` sets the
     item's wire and terminal, ``retry`` its attempt) and handed to listeners (the runner
     passes it to the backend, DESIGN §6) each time it changes. The innermost opener wins.
+
+    A retry that succeeded leaves its attempt in scope for the rest of its item (what
+    follows works with what that try made); a failed or halted one clears it, and so does
+    the enclosing for_each when it moves on.
     """
 
     def __init__(self) -> None:
@@ -67,13 +71,26 @@ class ScopeStack:
     def current(self) -> Scope:
         return self._current
 
-    def set(self, owner: object, **fields: Any) -> None:
-        """Open or update ``owner``'s layer (it stays innermost where it was opened)."""
+    def set(self, owner: object, fresh: bool = False, **fields: Any) -> None:
+        """Open or update ``owner``'s layer (it stays where it was opened); ``fresh``: drop
+        every layer opened inside it first (a for_each's next item), in one change."""
+        if fresh and id(owner) in self._layers:
+            keys = list(self._layers)
+            for key in keys[keys.index(id(owner)) + 1 :]:
+                del self._layers[key]
         self._layers.setdefault(id(owner), {}).update(fields)
         self._changed()
 
     def clear(self, owner: object) -> None:
         if self._layers.pop(id(owner), None) is not None:
+            self._changed()
+
+    def clear_inside(self, owner: object) -> None:
+        """Drop ``owner``'s layer and every layer opened after it."""
+        keys = list(self._layers)
+        if id(owner) in keys:
+            for key in keys[keys.index(id(owner)) :]:
+                del self._layers[key]
             self._changed()
 
     def _changed(self) -> None:

@@ -306,7 +306,8 @@ class Retry(py_trees.decorators.Retry):
         self.context.scope.set(self, attempt=attempt)
 
     def terminate(self, new_status: Status) -> None:
-        self.context.scope.clear(self)
+        if new_status != Status.SUCCESS:  # a try that succeeded stays in scope for the rest of its item
+            self.context.scope.clear(self)
 
     def update(self) -> Status:
         status = super().update()
@@ -400,9 +401,11 @@ class ForEach(py_trees.decorators.Decorator):
         self.index = index
         item = self.items[index]
         self.context.blackboard.set(self.as_key, item)
+        fields: dict[str, str] = {}
         if isinstance(item, Mapping):  # a netlist row names the wire and terminal faults may be limited to
             fields = {k: str(item[k]) for k in ("wire", "terminal") if item.get(k) is not None}
-            self.context.scope.set(self, wire=fields.get("wire"), terminal=fields.get("terminal"))
+        # fresh: the last item's tries are over
+        self.context.scope.set(self, fresh=True, wire=fields.get("wire"), terminal=fields.get("terminal"))
         self.context.events.emit(
             "for_each.item",
             node_path=self.node_path,
@@ -444,7 +447,7 @@ class ForEach(py_trees.decorators.Decorator):
         return Status.SUCCESS
 
     def terminate(self, new_status: Status) -> None:
-        self.context.scope.clear(self)
+        self.context.scope.clear_inside(self)
         if new_status == Status.INVALID and self.status == Status.RUNNING and self.items:
             self._record("HALTED", "halted before it finished")
             for index in range(self.index + 1, len(self.items)):

@@ -112,6 +112,11 @@ def prepare(tree_path: str | Path, options: RunOptions, registry: Registry | Non
         # randomize: false asks for the nominal cell (the scene file's own key, overridden)
         options={"randomize": spec.backend["randomize"]} if "randomize" in spec.backend else {},
     )
+    # A fault this world gives nothing to act on (a wire, terminal or camera it lacks) is
+    # refused here, before a run directory exists (DESIGN §8).
+    check_faults = getattr(factory, "check_faults", None)
+    if check_faults is not None and plan:
+        check_faults(plan, config)
     period_s = float(spec.backend.get("period_s", DEFAULT_PERIOD_S))
     return Prepared(spec, build_tree(spec, registry), config, plan, period_s, registry)
 
@@ -226,6 +231,10 @@ class Runner:
             "wiring_bt_version": __version__,
         }
         summary.update(context.resources.get("summary", {}))
+        for fault in prepared.plan.faults:
+            if not self._fault_acts.get(str(fault)) and status != "ERROR":
+                # Accepted, but its wire, terminal or try never came: say so, never pretend.
+                events.emit("fault.unused", fault=str(fault), level="warning")
         exit_code = EXIT_USAGE if isinstance(error, UserError) else _EXIT[status]
         events.emit("run.end", status=status, reason=reason, exit_code=exit_code)
         record.write_summary(summary)

@@ -25,12 +25,8 @@ def world_sources() -> list[Path]:
     from wiring_bt.robot import panda_urdf
 
     sim_dir = Path(sim.__file__).parent
-    return [
-        *sorted(sim_dir.glob("*.py")),
-        *sorted((sim_dir / "training").glob("*.py")),
-        *sorted((sim_dir / "scenes").glob("*.yaml")),
-        Path(panda_urdf()),
-    ]
+    # (sim/training/ is not the world: each set adds its own labelling code to the digest.)
+    return [*sorted(sim_dir.glob("*.py")), *sorted((sim_dir / "scenes").glob("*.yaml")), Path(panda_urdf())]
 
 
 def sources_digest(labelling: Iterable[Path]) -> str:

@@ -28,6 +28,7 @@ from skills.perception.terminal_frame import NoTerminal
 from wiring_bt.backend import BackendConfig
 from wiring_bt.drive import Driver
 from wiring_bt.faults import FaultPlan
+from wiring_bt.motion.kinematics import Unreachable
 
 # The admissible region the labels use: the working region of thesis §2.6 (m within ±20°,
 # d ≤ 50 mm) and a terminal protruding beyond the fingers (d ≥ 20 mm).
@@ -53,7 +54,8 @@ class GraspSample:
     intended: str
     intended_distance_m: float = float("nan")
     pad_load_n: float = float("nan")  # the pad's normal force at the side camera
-    lost: bool = False  # the wire had left the fingers by then
+    lost: bool = False  # the wire had left the fingers by then (or was never reached)
+    reached: bool = True  # False: the arm could not make this approach (no grasp at all)
 
 
 def _intent(rng: np.random.Generator, kind: str | None = None) -> tuple[str, float, float]:
@@ -103,10 +105,14 @@ def collect_grasp(backend_factory: Callable[[BackendConfig], Any], seed: int, ki
         above[2, 3] += 0.03
         # The arm is put above the wire (free space) to save the approach's time; from
         # there it moves, and only the fingers ever touch the wire.
-        robot.teleport(robot.motion.kinematics.ik(above, backend.home_rad))
-        backend.command_gripper(0.02, 20.0)
-        robot.wait(0.3)
-        robot.follow(robot.motion.move_linear(target, speed_m_s=0.05))
+        try:
+            robot.teleport(robot.motion.kinematics.ik(above, backend.home_rad))
+            backend.command_gripper(0.02, 20.0)
+            robot.wait(0.3)
+            robot.follow(robot.motion.move_linear(target, speed_m_s=0.05))
+        except Unreachable:  # a pitched approach near a singularity: no grasp was made
+            nothing = np.zeros(16)
+            return GraspSample(nothing, False, math.nan, math.nan, wire, kind, distance, math.nan, True, False)
         backend.command_gripper(0.0, 3.0)
         robot.wait(0.6)
         taxels = backend.tactile().taxels_n.copy()

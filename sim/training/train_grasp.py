@@ -150,6 +150,7 @@ def train_grasp_classifier(
     figures = {
         "grasps": grasps,
         "lost": len(lost),
+        "unreached": sum(1 for s in lost if not s.reached),
         "lost_by_kind": {
             kind: sum(1 for s in lost if s.intended == kind) for kind in sorted({s.intended for s in lost})
         },
@@ -204,6 +205,7 @@ def _save(path: Path, samples: list[GraspSample]) -> None:
         intended_distance=np.array([s.intended_distance_m for s in samples]),
         pad_load=np.array([s.pad_load_n for s in samples]),
         lost=np.array([s.lost for s in samples]),
+        reached=np.array([s.reached for s in samples]),
     )
 
 
@@ -211,8 +213,8 @@ def _load(path: Path) -> list[GraspSample] | None:
     try:
         data = np.load(path)
         return [
-            GraspSample(t, bool(g), float(d), float(a), str(w), str(i), float(di), float(load), bool(lost))
-            for t, g, d, a, w, i, di, load, lost in zip(
+            GraspSample(t, bool(g), float(d), float(a), str(w), str(i), float(di), float(load), bool(lost), bool(r))
+            for t, g, d, a, w, i, di, load, lost, r in zip(
                 data["taxels"],
                 data["good"],
                 data["distance"],
@@ -222,6 +224,7 @@ def _load(path: Path) -> list[GraspSample] | None:
                 data["intended_distance"],
                 data["pad_load"],
                 data["lost"],
+                data["reached"],
                 strict=True,
             )
         ]
