@@ -1,12 +1,16 @@
 """Detection, as in thesis Fig. 2.9 and §2.5.1-2.5.3:
 
 1. terminal position error against the number of views (2...20), on a path parallel to the
-   table and on one orthogonal to it (rising along the optical axis), over several wires —
-   detect_terminal run as a one-node tree on the simulator, compared with the truth;
+   table and on one orthogonal to it (rising along the optical axis), over several wires and
+   seeds of the drawn world (each wire where its seed put it) — detect_terminal run as a
+   one-node tree on the simulator, compared with the truth; a detection that fails is
+   counted as failed, not averaged in;
 2. the detector's mAP@0.5 and angle error on held-out self-labelled images (new scenes);
-3. the grasp classifier's precision and recall on bad grasps, on held-out grasps (new worlds).
+3. the grasp classifier's precision and recall on bad grasps, on held-out grasps (new
+   worlds), physical grasps only: a grasp whose wire had left the fingers by the time the
+   side camera looked (or that the arm could not reach) is counted apart as lost.
 
-    python benchmarks/detect.py [--quick]
+    python benchmarks/detect.py [--quick] [--seeds 0,1,2]
 
 Last line: {"position_error_mm_10_views": ..., "detector_map50": ..., "angle_error_deg": ...,
 "bad_grasp_precision": ..., "bad_grasp_recall": ...}
@@ -39,8 +43,9 @@ root:
 """
 
 
-def position_errors(wires: list[str], views: list[int], paths: list[str], seed: int) -> dict:
-    """{path: {views: [tip error m per wire]}} from detect_terminal runs against the truth."""
+def position_errors(wires: list[str], views: list[int], paths: list[str], seeds: list[int]) -> dict:
+    """{path: {views: [tip error m per wire and seed, NaN where detection failed]}} from
+    detect_terminal runs against the truth."""
     factory = default_registry().backend("pybullet")
     truth: dict[str, np.ndarray] = {}
 
@@ -60,10 +65,10 @@ def position_errors(wires: list[str], views: list[int], paths: list[str], seed: 
     with tempfile.TemporaryDirectory() as tmp:
         for path in paths:
             for n in views:
-                for wire in wires:
+                for seed, wire in [(seed, wire) for seed in seeds for wire in wires]:
                     tree = Path(tmp) / "t.yaml"
                     tree.write_text(TREE.format(seed=seed, wire=wire, views=n, path=path))
-                    options = RunOptions(console=None, out_dir=Path(tmp) / f"{path}-{n}-{wire}")
+                    options = RunOptions(console=None, out_dir=Path(tmp) / f"{path}-{n}-{wire}-s{seed}")
                     result = Runner(prepare(tree, options), options).run(backend_factory=probe)
                     found = [
                         json.loads(line)
@@ -94,20 +99,39 @@ def classifier_figures(grasps: int, on_ferrule: int, seed: int) -> dict:
     from skills.learning.grasp_classifier import good_probability, load_classifier
 
     model, threshold = load_classifier(), metrics_of_shipped()["threshold"]
-    samples = collect_grasps(grasps, seed, progress=False)
+    collected = collect_grasps(grasps, seed, progress=False)
+    samples = [s for s in collected if not s.lost]
     figures = precision_recall_bad(model, samples, threshold)
     figures["recall_by_kind"] = recall_by_kind(model, samples, threshold)
+    figures["lost"] = len(collected) - len(samples)
     band = collect_grasps(on_ferrule, seed + 1, progress=False, kind="on_ferrule") if on_ferrule else []
-    bad_band = [s for s in band if not s.good]
+    bad_band = [s for s in band if not s.good and not s.lost]
     caught = good_probability(model, np.array([s.taxels_n for s in bad_band])) < threshold if bad_band else []
     figures["on_ferrule"] = {"grasps": len(band), "bad": len(bad_band), "caught": int(np.sum(caught))}
     return figures
 
 
+def _median_mm(errors: list[float]) -> float | None:
+    """The median of the detections that succeeded, mm (None if none did)."""
+    found = [e for e in errors if not np.isnan(e)]
+    return round(1000 * statistics.median(found), 2) if found else None
+
+
+def _failed(errors: list[float]) -> int:
+    return int(sum(np.isnan(e) for e in errors))
+
+
+def _cell(errors: list[float]) -> str:
+    median = _median_mm(errors)
+    shown = "-" if median is None else f"{median:.2f}"
+    return f"{shown} ({_failed(errors)})"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer wires, views and samples (a smoke run)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="seed of the held-out images and grasps (+1000)")
+    parser.add_argument("--seeds", default="", help="world seeds of the position errors (default 0,1,2; quick: 0)")
     args = parser.parse_args()
     if args.quick:
         wires, views, paths, images, grasps, on_ferrule = ["W1"], [2, 10], ["parallel"], 60, 8, 2
@@ -123,20 +147,28 @@ def main() -> None:
             120,
             20,
         )
-    errors = position_errors(wires, views, paths, args.seed)
+    seeds = [int(x) for x in args.seeds.split(",")] if args.seeds else ([0] if args.quick else [0, 1, 2])
+    errors = position_errors(wires, views, paths, seeds)
     detector = detector_figures(images, seed=1000 + args.seed)  # scenes never trained on
     classifier = classifier_figures(grasps, on_ferrule, seed=1000 + args.seed)
 
-    print(f"terminal tip position error (mm), median over {len(wires)} wires ({', '.join(wires)}), seed {args.seed}")
-    print(f"{'views':>6}" + "".join(f"{path:>14}" for path in paths))
+    runs = len(wires) * len(seeds)
+    print(
+        f"terminal tip position error (mm), median over {runs} detections ({', '.join(wires)} at seeds "
+        f"{', '.join(map(str, seeds))}, the drawn world); failed detections in brackets"
+    )
+    print(f"{'views':>6}" + "".join(f"{path:>18}" for path in paths))
     for n in views:
-        row = "".join(f"{1000 * statistics.median(errors[path][n]):>14.2f}" for path in paths)
+        row = "".join(f"{_cell(errors[path][n]):>18}" for path in paths)
         print(f"{n:>6}{row}")
     print("(thesis Fig. 2.9: about 10 mm after 10-15 views, the parallel path best)")
     print(f"\ndetector on {detector['images']} held-out images ({detector['labels']} terminals, new scenes)")
     print(f"  mAP@0.5 {detector['map50']:.3f}   (thesis: YOLO 0.854, LOOP_10 0.99; target >= 0.95)")
     print(f"  angle error {detector['angle_error_deg']:.2f}° mean")
-    print(f"\ngrasp classifier on {classifier['samples']} held-out grasps ({classifier['bad']} bad)")
+    print(
+        f"\ngrasp classifier on {classifier['samples']} held-out grasps ({classifier['bad']} bad; "
+        f"{classifier['lost']} lost apart: the wire left the fingers, or no approach)"
+    )
     print(
         f"  bad-grasp precision {classifier['bad_grasp_precision']:.3f}, recall {classifier['bad_grasp_recall']:.3f}"
         "   (target: precision 1.0, recall >= 0.9)"
@@ -152,18 +184,20 @@ def main() -> None:
     print(
         json.dumps(
             {
-                "position_error_mm_10_views": round(1000 * statistics.median(errors["parallel"][ten]), 2),
+                "position_error_mm_10_views": _median_mm(errors["parallel"][ten]),
+                "failed_detections_10_views": _failed(errors["parallel"][ten]),
                 "detector_map50": round(detector["map50"], 4),
                 "angle_error_deg": round(detector["angle_error_deg"], 2),
                 "bad_grasp_precision": round(classifier["bad_grasp_precision"], 3),
                 "bad_grasp_recall": round(classifier["bad_grasp_recall"], 3),
-                "position_error_mm": {
-                    path: {str(n): round(1000 * statistics.median(v), 2) for n, v in errors[path].items()}
-                    for path in paths
-                },
+                "position_error_mm": {path: {str(n): _median_mm(v) for n, v in errors[path].items()} for path in paths},
+                "failed_detections": {path: {str(n): _failed(v) for n, v in errors[path].items()} for path in paths},
+                "detections_per_cell": runs,
+                "world_seeds": seeds,
                 "wires": wires,
                 "held_out_images": detector["images"],
                 "held_out_grasps": classifier["samples"],
+                "lost_grasps": classifier["lost"],
                 "bad_grasp_recall_by_kind": classifier["recall_by_kind"],
                 "accepted_good_share": round(classifier["accepted_good_share"], 3),
                 "on_ferrule_grasps": classifier["on_ferrule"],

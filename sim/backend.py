@@ -16,7 +16,6 @@ from __future__ import annotations
 import math
 import os
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -33,15 +32,16 @@ from wiring_bt.backend import (
     Wrench,
 )
 from wiring_bt.errors import BackendError, UserError
-from wiring_bt.faults import Fault, FaultPlan, Scope
+from wiring_bt.faults import FaultPlan, Scope
 from wiring_bt.robot import panda_urdf
 
 from .camera import CameraSpec, MountedCamera, black_frame, look_at
-from .faults import APPROACH_LIFT_M, APPROACH_RAMP_S, FaultEffects, approach_error, check_plan, partial
+from .faults import APPROACH_LIFT_M, ApproachError, FaultEffects, check_plan
 from .grasp import Grasp, apply_snag, held_link, set_pad_friction
 from .poses import link_com_pose, matrix
-from .scene import Draw, Scene, build_scene, load_scene_file, rot_x, rot_z, transform
+from .scene import Draw, Scene, build_scene, load_scene_file, rot_x, transform
 from .tactile import PadContact, TactileSensor, TactileSpec, line_contacts
+from .truth import grasp_and_ferrule, true_grasp_pose, wire_ends
 from .wire import Wire
 
 PAD_THICKNESS_M = 0.0025  # robot_models/panda: each pad stands this far off its finger face
@@ -54,50 +54,6 @@ ACTIVE_WIRE_CHECK_S = 0.05
 # a jerk-limited stop without ringing (tests/test_motion_skills.py).
 SERVO_POSITION_GAIN = 0.3
 SERVO_VELOCITY_GAIN = 1.0
-
-
-@dataclass
-class _ApproachError:
-    """A bad grasp's approach error: the arm drifts off its commanded TCP by ``offset``
-    (grown over APPROACH_RAMP_S as it approaches) and the fingers close there; the error
-    fades once the wire is lifted clear of the rack (the wire, held off, comes along: the
-    grasp stays bad) or once the fingers open again (nothing was lifted)."""
-
-    fault: Fault
-    started_s: float
-    q: np.ndarray | None = None
-    closed: bool = False
-    closed_z: float = 0.0  # the TCP's height where the fingers closed
-    fading: bool = False
-    fade_from_s: float = 0.0
-    fade_start_share: float = 1.0
-
-    @property
-    def mode(self) -> str:
-        return str(self.fault.get("mode", "tilted"))
-
-    @property
-    def offset(self) -> np.ndarray:
-        return approach_error(self.mode)
-
-    def share(self, now_s: float) -> float:
-        if self.fading:
-            return max(0.0, self.fade_start_share - (now_s - self.fade_from_s) / APPROACH_RAMP_S)
-        return min(1.0, (now_s - self.started_s) / APPROACH_RAMP_S)
-
-    def fade(self, now_s: float) -> None:
-        if not self.fading:
-            self.fade_start_share, self.fade_from_s, self.fading = self.share(now_s), now_s, True
-
-
-def _rotation_vector(rotation: np.ndarray) -> np.ndarray:
-    """Axis × angle (3,) of a rotation matrix."""
-    angle = math.acos(max(-1.0, min(1.0, (np.trace(rotation) - 1) / 2)))
-    if angle < 1e-9:
-        return np.zeros(3)
-    r = rotation
-    axis = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]) / (2 * math.sin(angle))
-    return axis * angle
 
 
 class PyBulletBackend:
@@ -205,7 +161,7 @@ class PyBulletBackend:
         set_pad_friction(c, robot.body, [self.pad_link, self.right_pad_link])
         self.tactile_sensor = TactileSensor(TactileSpec(), self.rng)
         self._grasp: Grasp | None = None
-        self._approach: _ApproachError | None = None
+        self._approach: ApproachError | None = None
         self._stopped_since: float | None = None
         self._awake: set[str] = set()
         self._next_wake_check = 0.0
@@ -348,7 +304,7 @@ class PyBulletBackend:
             # drift off its commanded TCP as it approaches, so the fingers close off.
             fault = self.effects.bad_grasp()
             if fault is not None:
-                self._approach = _ApproachError(fault, self._time_s)
+                self._approach = ApproachError(fault, self._time_s)
         if opening and self._grasp is not None:
             self._release()
         self._drive_fingers()
@@ -632,84 +588,35 @@ class PyBulletBackend:
         return self.effects.take_events()
 
     def _with_approach_error(self, q: np.ndarray) -> np.ndarray:
-        """The joint target that puts the TCP where a bad grasp's approach error says: the
-        commanded TCP times the error's share grown so far. A few damped least-squares
-        steps from the last such target each sub-step, so the target moves continuously
-        (no teleport: the servo drives the arm there)."""
+        """The joint target with a bad grasp's approach error on it, if one is on."""
         approach = self._approach
         if approach is None:
-            return q
-        if approach.closed and not approach.fading and self.tcp_pose()[2, 3] > approach.closed_z + APPROACH_LIFT_M:
-            # Lifted clear of the rack: the arm comes back to its commanded pose, and the
-            # wire, held where the fingers closed, comes with it (off in the fingers).
-            approach.fade(self._time_s)
-        share = approach.share(self._time_s)
-        if share <= 0 and approach.fading:
-            self._approach = None
             return q
         if self._kinematics is None:
             from wiring_bt.motion.kinematics import Kinematics
 
             self._kinematics = Kinematics(self.robot_urdf)
-        kin = self._kinematics
-        target = kin.frame_pose(q) @ partial(approach.offset, share)
-        solution = q.copy() if approach.q is None else approach.q.copy()
-        for _ in range(3):
-            now = kin.frame_pose(solution)
-            error = np.concatenate([target[:3, 3] - now[:3, 3], _rotation_vector(target[:3, :3] @ now[:3, :3].T)])
-            jacobian = kin.frame_jacobian(solution)
-            step = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + 1e-6 * np.eye(6), error)
-            solution = solution + step
-        approach.q = solution
-        return solution
+        if approach.closed and not approach.fading and self.tcp_pose()[2, 3] > approach.closed_z + APPROACH_LIFT_M:
+            # Lifted clear of the rack: the arm comes back to its commanded pose, and the
+            # wire, held where the fingers closed, comes with it (off in the fingers).
+            approach.fade(self._time_s)
+        target = approach.joint_target(self._kinematics, q, self._time_s)
+        if target is None:  # faded away
+            self._approach = None
+            return q
+        return target
 
     # ground truth for self-labelling (the thesis measured it once by touching) ------------
     def labelling_truth(self) -> list[dict[str, Any]]:
-        """Every wire end as it really is: name, good (not bad-crimped), tip and ferrule root
-        (3,) world points, diameters. For self-labelled training data (thesis eq. 2.1)."""
+        """Every wire end as it really is (sim/truth.py), for self-labelled training data."""
         assert self.scene is not None
-        truth = []
-        for name, slot in self.scene.wires.items():
-            ferrule = slot.wire.ferrule_pose()
-            truth.append(
-                {
-                    "wire": name,
-                    "good": not slot.spec.defective,
-                    "tip": slot.wire.tip_position(),
-                    "root": ferrule[:3, 3].copy(),
-                    "diameter_m": slot.spec.diameter_m,
-                    "ferrule_diameter_m": slot.spec.ferrule_diameter_m,
-                }
-            )
-        return truth
+        return wire_ends(self.scene)
 
     def true_grasp_pose(self, name: str) -> np.ndarray:
-        """The TCP pose grasping wire ``name`` where it really lies (the nominal grasp of
-        :meth:`named_poses` on the true root): for experiments and data collection, never
-        for a tree, which must detect the wire."""
+        """The TCP pose grasping wire ``name`` where it really lies (sim/truth.py): for
+        experiments and data collection, never for a tree, which must detect the wire."""
         assert self.scene is not None
-        slot = self.scene.wires[name]
-        back = self.scene_config.get("rack", {}).get("grasp_back", 0.025)
-        # From the ferrule as it lies (a set free end is not where a straight one would be):
-        # a straight wire's root pose that puts its ferrule there.
-        ferrule = slot.wire.ferrule_pose()
-        root = ferrule.copy()
-        root[:3, 3] -= ferrule[:3, 0] * slot.spec.segments * slot.spec.segment_length_m
-        return self._grasp_and_ferrule(root, slot.spec, back)[0]
-
-    @staticmethod
-    def _grasp_and_ferrule(root: np.ndarray, spec: Any, grasp_back_m: float) -> tuple[np.ndarray, np.ndarray]:
-        """From a wire's root pose: the TCP grasp pose ``grasp_back_m`` behind the ferrule
-        and the ferrule's root-end pose (x out of the tip)."""
-        axis = root[:3, 0]
-        ferrule_root = root[:3, 3] + axis * spec.segments * spec.segment_length_m
-        grasp = ferrule_root - axis * grasp_back_m
-        # Level, by the axis's heading alone: a round wire's roll about its own axis (free
-        # on the rack) says nothing about how to grasp it.
-        heading = rot_z(math.atan2(axis[1], axis[0]))
-        # TCP z down, x along the wire towards its root: the fingers close across the
-        # wire, and the wrist stays near its home turn (the wires point at the robot).
-        return transform(heading @ rot_z(math.pi) @ rot_x(math.pi), grasp), transform(heading, ferrule_root)
+        return true_grasp_pose(self.scene, name)
 
     def reset_arm(self, q: np.ndarray) -> None:
         """Teleport the arm (data collection only; a run moves through the motion layer)."""
@@ -732,7 +639,7 @@ class PyBulletBackend:
         poses: dict[str, Pose] = {}
         rack = self.scene_config.get("rack", {})
         for name, slot in self.scene.wires.items():
-            grasp, ferrule_root = self._grasp_and_ferrule(slot.nominal_root, slot.spec, rack.get("grasp_back", 0.025))
+            grasp, ferrule_root = grasp_and_ferrule(slot.nominal_root, slot.spec, rack.get("grasp_back", 0.025))
             poses[name] = Pose.from_matrix(grasp)
             poses[f"{name}.ferrule"] = Pose.from_matrix(ferrule_root)
         for name, terminal in self.scene.terminals.items():

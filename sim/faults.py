@@ -220,3 +220,61 @@ class FaultEffects:
             if time_s >= fault.get("after_s", 0.0):
                 return fault
         return None
+
+
+def rotation_vector(rotation: np.ndarray) -> np.ndarray:
+    """Axis × angle (3,) of a rotation matrix."""
+    angle = math.acos(max(-1.0, min(1.0, (np.trace(rotation) - 1) / 2)))
+    if angle < 1e-9:
+        return np.zeros(3)
+    r = rotation
+    axis = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]) / (2 * math.sin(angle))
+    return axis * angle
+
+
+@dataclass
+class ApproachError:
+    """``bad_grasp``'s effect: the arm drifts off its commanded TCP by :func:`approach_error`
+    (grown over APPROACH_RAMP_S as it approaches) and the fingers close there; the error
+    fades once the wire is lifted clear of the rack (the wire, held off, comes along: the
+    grasp stays bad) or once the fingers open again (nothing was lifted). The backend's
+    servo drives the arm to :meth:`joint_target`: no teleport, of the arm or the wire."""
+
+    fault: Fault
+    started_s: float
+    q: np.ndarray | None = None
+    closed: bool = False
+    closed_z: float = 0.0  # the TCP's height where the fingers closed
+    fading: bool = False
+    fade_from_s: float = 0.0
+    fade_start_share: float = 1.0
+
+    @property
+    def mode(self) -> str:
+        return str(self.fault.get("mode", "tilted"))
+
+    def share(self, now_s: float) -> float:
+        if self.fading:
+            return max(0.0, self.fade_start_share - (now_s - self.fade_from_s) / APPROACH_RAMP_S)
+        return min(1.0, (now_s - self.started_s) / APPROACH_RAMP_S)
+
+    def fade(self, now_s: float) -> None:
+        if not self.fading:
+            self.fade_start_share, self.fade_from_s, self.fading = self.share(now_s), now_s, True
+
+    def joint_target(self, kinematics: Any, q: np.ndarray, now_s: float) -> np.ndarray | None:
+        """The joints that put the TCP at the commanded one (of ``q``) times the error's
+        share now; None once it has faded. A few damped least-squares steps from the last
+        such target, so that the target moves continuously."""
+        share = self.share(now_s)
+        if share <= 0 and self.fading:
+            return None
+        target = kinematics.frame_pose(q) @ partial(approach_error(self.mode), share)
+        solution = q.copy() if self.q is None else self.q.copy()
+        for _ in range(3):
+            now = kinematics.frame_pose(solution)
+            error = np.concatenate([target[:3, 3] - now[:3, 3], rotation_vector(target[:3, :3] @ now[:3, :3].T)])
+            jacobian = kinematics.frame_jacobian(solution)
+            solution = solution + jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + 1e-6 * np.eye(6), error)
+        self.q = solution
+        return solution

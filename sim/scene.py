@@ -151,7 +151,33 @@ def validate_scene(document: Any, file: str) -> list[Problem]:
     for key in _REQUIRED[kind]:
         if key not in document:
             problems.append(Problem(top, f"a {kind} scene needs '{key}:'"))
+    for section, keys in _REQUIRED_KEYS.items():
+        value = document.get(section)
+        entries = value if isinstance(value, list) else [value] if isinstance(value, dict) else []
+        if section == "cameras" and isinstance(value, dict):
+            entries = list(value.values())
+        for entry in entries:
+            if not isinstance(entry, dict):
+                continue
+            where = entry.loc if isinstance(entry, LocDict) else top
+            needed = keys + (("eye", "target") if section == "cameras" and entry is not value.get("hand") else ())
+            for key in needed:
+                if key not in entry:
+                    problems.append(Problem(where, f"{section}: needs '{key}:'"))
     return problems
+
+
+# Keys a section cannot do without (where the section is there at all).
+_REQUIRED_KEYS: dict[str, tuple[str, ...]] = {
+    "robot": ("home_rad",),
+    "table": ("size",),
+    "rack": ("center", "size", "overhang", "pitch"),
+    "wires": ("name", "diameter", "colour"),
+    "din_rail": ("name", "first_hole", "pitch", "blocks", "hole_size", "hole_depth", "uncertainty"),
+    "rope": ("start", "direction_deg", "diameter", "segments", "segment_length", "colour"),
+    "cameras": ("width", "height", "fov_y"),
+    "inspection": ("tcp",),
+}
 
 
 def load_scene_file(name: str | Path) -> dict[str, Any]:

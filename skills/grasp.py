@@ -145,9 +145,11 @@ ARRIVED_WITHIN_M, ARRIVED_WITHIN_DEG = 0.002, 2.0
 
 
 class PlaceWire(MotionSkill, GripperSkill):
-    """Put the held wire down at a pose and check, by the robot's own sensing, that it let
-    go there: the arm really reached the pose (joint encoders), the pad unloaded when the
-    fingers opened, and stayed unloaded as they rose (the wire did not come along)."""
+    """Put the held wire down at a pose, and check by touch and encoders that it let go there.
+
+    The arm really reached the pose (joint encoders, not the commanded setpoints), the pad
+    unloaded when the fingers opened, and stayed unloaded as they rose (the wire did not
+    come along)."""
 
     NAME = "place_wire"
     PARAMS = (

@@ -14,7 +14,7 @@ from sim.harness import World
 from sim.scene import load_scene_file
 from sim.tactile import PadContact, TactileSpec, layer_loads, line_contacts, taxel_pattern
 from sim.wire import Wire, WireSpec, shape_rest_angles
-from tests.conftest import run_cli
+from tests.conftest import REPO, run_cli
 from wiring_bt.backend import BackendConfig
 from wiring_bt.errors import UserError
 from wiring_bt.faults import parse_plan
@@ -422,3 +422,51 @@ def test_unknown_scene_and_misplaced_faults_are_user_errors() -> None:
     finally:
         backend.close()
     assert load_scene_file("reshape")["rope"]["segments"] == 20
+
+
+# the seed draws the world ---------------------------------------------------------------
+
+
+def test_the_seed_draws_where_each_wire_lies_and_the_tree_knows_only_the_nominal(world) -> None:
+    a, b = world(seed=0), world(seed=23)
+    for name in ("W1", "W2", "W3"):
+        assert np.allclose(a.backend.named_poses()[name].position_m, b.backend.named_poses()[name].position_m)
+        nominal = a.backend.named_poses()[f"{name}.ferrule"].position_m
+        offsets = [w.wire(name).ferrule_pose()[:3, 3] - nominal for w in (a, b)]
+        assert np.linalg.norm(offsets[0] - offsets[1]) > 0.001  # a different place for each seed
+        for offset in offsets:  # within the rack's uncertainty (±10 mm along, ±8 across, ±3°)
+            assert abs(offset[0]) < 0.016 and abs(offset[1]) < 0.014
+    holes = [w.backend.scene.terminals["X1.1"].true[:3, 3] for w in (a, b)]
+    assert np.linalg.norm(holes[0] - holes[1]) > 1e-4
+    assert world(seed=0).wire("W1").ferrule_pose()[:3, 3] == pytest.approx(a.wire("W1").ferrule_pose()[:3, 3])
+
+
+def test_randomize_false_gives_the_nominal_cell(world) -> None:
+    w = world(seed=23, options={"randomize": False})
+    for name in ("W1", "W2"):
+        nominal = w.backend.named_poses()[f"{name}.ferrule"].matrix()
+        assert np.linalg.norm(w.wire(name).ferrule_pose()[:3, 3] - nominal[:3, 3]) < 0.001
+    terminal = w.backend.scene.terminals["X1.2"]
+    assert np.allclose(terminal.true, terminal.nominal)
+
+
+def test_terminal_displaced_moves_the_wire_by_the_millimetres_it_says(world) -> None:
+    plain = world(seed=3)
+    moved = world(seed=3, inject=["terminal_displaced:wire=W2,mm=15"])
+    shift = moved.wire("W2").root_pose()[:3, 3] - plain.wire("W2").root_pose()[:3, 3]
+    assert 1000 * np.linalg.norm(shift[:2]) == pytest.approx(15.0, abs=1.0)
+
+
+def test_a_scene_file_is_validated_like_a_tree_file(tmp_path) -> None:
+    text = (REPO / "sim" / "scenes" / "switchgear.yaml").read_text()
+    bad = tmp_path / "cell.yaml"
+    bad.write_text(text.replace("  pitch: 0.05 ", "  pich: 0.05 ").replace("  blocks: 4", "  blocks: four"))
+    result = run_cli("run", "trees/switchgear.yaml", "--scene", str(bad), "--out", str(tmp_path / "r"))
+    assert result.returncode == 2
+    assert "cell.yaml:15:3: rack: unknown key 'pich' (did you mean 'pitch'?)" in result.stderr
+    assert "din_rail.blocks: expected a positive integer, got 'four'" in result.stderr
+    assert "rack: needs 'pitch:'" in result.stderr
+    assert not (tmp_path / "r").exists()
+    good = tmp_path / "mine.yaml"
+    good.write_text(text)
+    assert load_scene_file(good)["name"] == "switchgear"
