@@ -315,7 +315,7 @@ class PyBulletBackend:
         force = sum(c[9] for c in self._pad_contacts(self.pad_link))
         return GripperState(width, force, self._time_s)
 
-    # the grasp aid -------------------------------------------------------------------------
+    # the grasp ------------------------------------------------------------------------------
     def _pad_contacts(self, link: int) -> list[tuple]:
         return [
             contact

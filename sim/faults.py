@@ -101,8 +101,13 @@ def check_plan(plan: FaultPlan, config: dict[str, Any]) -> None:
             if camera not in names["camera"]:
                 known = ", ".join(names["camera"]) or "none"
                 raise UserError(f"--inject {fault}: scene '{scene}' has no camera '{camera}' (cameras: {known})")
-        if fault.name == "unreachable_target" and fault.get("target", "wire") == "wire" and "terminal" in fault.params:
-            raise UserError(f"--inject {fault}: target=wire moves a wire; limit it with wire=, not terminal=")
+        if fault.name == "unreachable_target":
+            target = fault.get("target", "wire")
+            other = "terminal" if target == "wire" else "wire"
+            if other in fault.params:
+                raise UserError(
+                    f"--inject {fault}: target={target} moves a {target}; limit it with {target}=, not {other}="
+                )
         for kind in ("wire", "terminal"):
             value = fault.get(kind)
             if value is not None and value not in names[kind]:

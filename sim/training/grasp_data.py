@@ -74,7 +74,9 @@ def _intent(rng: np.random.Generator, kind: str | None = None) -> tuple[str, flo
         # tell, see benchmarks/detect.py; correct_pose's side camera still refuses it.)
         return "short", rng.uniform(0.012, 0.018), rng.uniform(-5.0, 5.0)
     if roll < 1.0:
-        return "tilted", rng.uniform(0.032, 0.045), float(rng.choice([-1.0, 1.0]) * rng.uniform(28.0, 40.0))
+        # Pitched 32-45° as the fingers close: pressed onto the rack, the wire bends and ends
+        # 20-40° off in the fingers (measured by the side camera, which labels it).
+        return "tilted", rng.uniform(0.032, 0.045), float(rng.choice([-1.0, 1.0]) * rng.uniform(32.0, 45.0))
     return "on_ferrule", rng.uniform(0.008, 0.012), rng.uniform(-5.0, 5.0)
 
 
