@@ -157,12 +157,14 @@ class DetectTerminal(Skill):
             tips_d.append(direction[0])
         if black == count:
             raise SkillFailure(f"the hand camera returned black frames ({black} of {count} views)")
-        if bad > len(centres_o):
+        # Bad-crimped only when most views say so; a few such calls on a wire end whose
+        # ferrule is hidden or out of view are a detector's doubt, and are told as such.
+        if bad > len(centres_o) and 2 * bad >= count:
             raise SkillFailure(f"{wire}'s ferrule looks bad-crimped ({bad} of {count} views)")
         if len(centres_o) < min_views:
-            raise SkillFailure(
-                f"the terminal of {wire} was seen in {len(centres_o)} of {count} views (at least {min_views} needed)"
-            )
+            doubt = f"; {bad} looked bad-crimped" if bad else ""
+            seen = f"the terminal of {wire} was seen in {len(centres_o)} of {count} views"
+            raise SkillFailure(f"{seen} (at least {min_views} needed{doubt})")
         if len(tips_o) < 2:
             raise SkillFailure(f"the tip of {wire} was found in {len(tips_o)} of {count} views (at least 2 needed)")
         try:

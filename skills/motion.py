@@ -19,7 +19,8 @@ from wiring_bt.registry import Param
 
 from .base import Skill, SkillFailure
 
-GRIPPER_SETTLE_S = 0.05  # fingers count as stopped after this long below 1 mm/s
+GRIPPER_SETTLE_S = 0.05  # fingers count as stopped after this long ...
+GRIPPER_STILL_M = 0.0001  # ... within this band of width
 GRIPPER_TIMEOUT_S = 3.0  # Panda fingers move at 0.05 m/s: 4 cm in 0.8 s, with margin
 
 
@@ -130,17 +131,17 @@ class MoveLinear(MotionSkill):
 
 class GripperSkill(Skill):
     def wait_for_fingers(self) -> Iterator[None]:
-        """Yield until the fingers have stopped (or give up after a timeout)."""
+        """Yield until the fingers have stopped: their width stays within GRIPPER_STILL_M for
+        GRIPPER_SETTLE_S, as a gripper reports a grasp (a squeezed wire twitches them by
+        hundredths of a millimetre); give up after a timeout."""
         start = self.clock.now_s
         still_since = None
-        last = self.backend.gripper_state().width_m
+        anchor = self.backend.gripper_state().width_m
         while self.clock.now_s - start < GRIPPER_TIMEOUT_S:
             yield
             width = self.backend.gripper_state().width_m
-            moving = abs(width - last) / self.clock.period_s > 0.001
-            last = width
-            if moving:
-                still_since = None
+            if abs(width - anchor) > GRIPPER_STILL_M:
+                anchor, still_since = width, None
             elif still_since is None:
                 still_since = self.clock.now_s
             elif self.clock.now_s - still_since >= GRIPPER_SETTLE_S:

@@ -74,7 +74,7 @@ def test_detection_miss_succeeds_with_the_remaining_views(tree_file, tmp_path) -
 def test_detection_miss_of_every_view_fails_saying_how_many_saw_it(tree_file, tmp_path) -> None:
     result, summary = run_one_wire(tree_file, tmp_path, inject=["detection_miss:views=40"])
     assert result.status == "FAILURE"
-    assert "the terminal of W1 was seen in 0 of 24 views (at least 3 needed)" in summary["reason"]
+    assert "the terminal of W1 was seen in 0 of 24 views (at least 3 needed" in summary["reason"]
     assert summary["connections"][0]["attempts"] == 3
 
 
