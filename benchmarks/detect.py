@@ -138,7 +138,7 @@ def main() -> None:
     else:
         wires, views, paths, images, grasps, on_ferrule = (
             ["W1", "W2", "W3", "W4"],
-            [2, 4, 6, 8, 10, 15, 20],
+            [2, 4, 6, 10, 15, 20],
             [
                 "parallel",
                 "orthogonal",
