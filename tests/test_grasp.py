@@ -154,3 +154,27 @@ def test_grasp_creep_survives_a_change_of_the_physics_step() -> None:
         assert p.getPhysicsEngineParameters(physicsClientId=backend.client)["fixedTimeStep"] == pytest.approx(1 / 300)
     finally:
         world.close()
+
+
+def test_the_fingers_are_one_mechanism_so_a_rolled_wrist_keeps_the_grip() -> None:
+    # The gear the backend adds (the URDF's <mimic>): both fingers move together, and the
+    # grip does not depend on how gravity pulls the fingers (0.1 kg each): with the wrist
+    # rolled 30°, uncoupled fingers lost 0.5 N of a 3 N grip.
+    world = World(seed=0)
+    try:
+        backend = world.backend
+        world.pick("W1", force_n=3.0)
+        world.move_to(_before_the_hole(world, "X1.1", 30.0, np.zeros(3)))
+        world.wait(0.5)
+        left, right = (
+            p.getJointState(backend.robot.body, j, physicsClientId=backend.client)[0]
+            for j in backend.robot.finger_joints
+        )
+        assert abs(left - right) < 5e-5
+        forces = []
+        for _ in range(20):
+            world.tick()
+            forces.append(backend.gripper_state().force_n)
+        assert float(np.mean(forces)) == pytest.approx(3.0, rel=0.08)
+    finally:
+        world.close()
