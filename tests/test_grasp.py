@@ -33,6 +33,15 @@ def _held_in_pad(world: World) -> np.ndarray:
     return np.linalg.inv(backend.link_pose("tactile_pad")) @ link_com_pose(backend.client, body, grasp.link)
 
 
+def _mean_grip(world: World, ticks: int = 20) -> float:
+    """The pads' force, N, averaged over ``ticks`` ticks."""
+    forces = []
+    for _ in range(ticks):
+        world.tick()
+        forces.append(world.backend.gripper_state().force_n)
+    return float(np.mean(forces))
+
+
 def _ferrule_in_pad(world: World, name: str) -> np.ndarray:
     return np.linalg.inv(world.backend.link_pose("tactile_pad")) @ world.wire(name).ferrule_pose()
 
@@ -131,22 +140,15 @@ def test_grasp_creep_survives_a_change_of_the_physics_step() -> None:
         world.pick("W1", force_n=3.0)
         world.wait(0.5)
 
-        def pad_force() -> float:
-            forces = []
-            for _ in range(20):
-                world.tick()
-                forces.append(backend.gripper_state().force_n)
-            return float(np.mean(forces))
-
         def poses() -> tuple[np.ndarray, np.ndarray]:
             return _held_in_pad(world), _ferrule_in_pad(world, "W1")
 
-        force_before, (held_before, ferrule_before) = pad_force(), poses()
+        force_before, (held_before, ferrule_before) = _mean_grip(world), poses()
         measured = []
         for step in (1 / 1000, 1 / 300):
             backend.set_time_step(step)
             world.wait(0.5)
-            measured.append((pad_force(), *poses()))
+            measured.append((_mean_grip(world), *poses()))
         for force, held, ferrule in measured:
             assert force == pytest.approx(force_before, rel=0.10)
             assert 1000 * np.linalg.norm(held[:3, 3] - held_before[:3, 3]) < 0.2
@@ -171,10 +173,6 @@ def test_the_fingers_are_one_mechanism_so_a_rolled_wrist_keeps_the_grip() -> Non
             for j in backend.robot.finger_joints
         )
         assert abs(left - right) < 5e-5
-        forces = []
-        for _ in range(20):
-            world.tick()
-            forces.append(backend.gripper_state().force_n)
-        assert float(np.mean(forces)) == pytest.approx(3.0, rel=0.08)
+        assert _mean_grip(world) == pytest.approx(3.0, rel=0.08)
     finally:
         world.close()

@@ -126,17 +126,24 @@ def acted(summary: dict, name: str) -> int:
     return next(f["acted"] for f in summary["faults"] if f["name"] == name)
 
 
-def test_a_silent_tactile_sensor_undoes_the_grasp_names_the_sensor_and_the_retry_succeeds(tree_file, tmp_path) -> None:
-    truth = {}
+def tip_probe(truth: dict[str, np.ndarray], wire: str = "W1") -> type[PyBulletBackend]:
+    """The PyBullet backend, noting where ``wire``'s tip really is at the start and the end."""
 
     class Probe(PyBulletBackend):
         def start(self, faults):
             super().start(faults)
-            truth["tip"] = self.scene.wires["W1"].wire.tip_position()
+            truth["tip"] = self.scene.wires[wire].wire.tip_position()
 
         def close(self):
-            truth["tip_after"] = self.scene.wires["W1"].wire.tip_position()
+            truth["tip_after"] = self.scene.wires[wire].wire.tip_position()
             super().close()
+
+    return Probe
+
+
+def test_a_silent_tactile_sensor_undoes_the_grasp_names_the_sensor_and_the_retry_succeeds(tree_file, tmp_path) -> None:
+    truth: dict[str, np.ndarray] = {}
+    Probe = tip_probe(truth)
 
     result, summary = run_one_wire(tree_file, tmp_path, inject=["tactile_dropout:attempt=1"], backend_class=Probe)
     assert result.status == "SUCCESS", summary["reason"]
@@ -155,16 +162,8 @@ def test_a_wire_put_back_after_a_retried_bad_grasp_lies_where_it_was(tree_file, 
     # Issue: after bad_grasp:attempt=1 and a good retry, W1 used to be put back 30 mm
     # sideways (the old grasp aid held the wire bent; let go, it sprang). place_wire checks
     # its own release; the truth says where the wire really lies.
-    truth = {}
-
-    class Probe(PyBulletBackend):
-        def start(self, faults):
-            super().start(faults)
-            truth["tip"] = self.scene.wires["W1"].wire.tip_position()
-
-        def close(self):
-            truth["tip_after"] = self.scene.wires["W1"].wire.tip_position()
-            super().close()
+    truth: dict[str, np.ndarray] = {}
+    Probe = tip_probe(truth)
 
     result, summary = run_one_wire(
         tree_file, tmp_path, inject=["bad_grasp:wire=W1,attempt=1,mode=short"], backend_class=Probe
