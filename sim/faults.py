@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from wiring_bt.errors import UserError, did_you_mean
 from wiring_bt.faults import Fault, FaultPlan, Scope
@@ -59,15 +60,7 @@ def partial(offset: np.ndarray, fraction: float) -> np.ndarray:
     """``offset`` scaled by ``fraction`` ∈ [0, 1] (its angle and its translation)."""
     out = np.eye(4)
     out[:3, 3] = offset[:3, 3] * fraction
-    rotation = offset[:3, :3]
-    angle = math.acos(max(-1.0, min(1.0, (np.trace(rotation) - 1) / 2)))
-    if angle > 1e-9:
-        r = rotation
-        axis = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
-        axis /= np.linalg.norm(axis)
-        k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-        t = angle * fraction
-        out[:3, :3] = np.eye(3) + math.sin(t) * k + (1 - math.cos(t)) * k @ k
+    out[:3, :3] = pin.exp3(pin.log3(offset[:3, :3]) * fraction)
     return out
 
 
@@ -227,16 +220,6 @@ class FaultEffects:
         return None
 
 
-def rotation_vector(rotation: np.ndarray) -> np.ndarray:
-    """Axis × angle (3,) of a rotation matrix."""
-    angle = math.acos(max(-1.0, min(1.0, (np.trace(rotation) - 1) / 2)))
-    if angle < 1e-9:
-        return np.zeros(3)
-    r = rotation
-    axis = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]) / (2 * math.sin(angle))
-    return axis * angle
-
-
 @dataclass
 class ApproachError:
     """``bad_grasp``'s effect: the arm drifts off its commanded TCP by :func:`approach_error`
@@ -278,7 +261,7 @@ class ApproachError:
         solution = q.copy() if self.q is None else self.q.copy()
         for _ in range(3):
             now = kinematics.frame_pose(solution)
-            error = np.concatenate([target[:3, 3] - now[:3, 3], rotation_vector(target[:3, :3] @ now[:3, :3].T)])
+            error = np.concatenate([target[:3, 3] - now[:3, 3], pin.log3(target[:3, :3] @ now[:3, :3].T)])
             jacobian = kinematics.frame_jacobian(solution)
             solution = solution + jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + 1e-6 * np.eye(6), error)
         self.q = solution
