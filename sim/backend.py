@@ -94,8 +94,7 @@ class PyBulletBackend:
         self._time_s = 0.0
         self.period_s = 0.01  # the runner's period, learnt from step()
         self._started = False
-        self.faults = FaultPlan()
-        self.effects = FaultEffects(self.faults, np.random.default_rng([config.seed, 0xFA17]))
+        self.effects = FaultEffects(FaultPlan(), np.random.default_rng([config.seed, 0xFA17]))  # until start()
         self._kinematics: Any = None  # Pinocchio, for a bad grasp's approach error (made when needed)
         self.scene: Scene | None = None
 
@@ -107,7 +106,6 @@ class PyBulletBackend:
     # life cycle ---------------------------------------------------------------------------
     def start(self, faults: FaultPlan) -> None:
         check_plan(faults, self.scene_config)  # UserError: a fault this scene gives nothing to act on
-        self.faults = faults
         # The faults draw from their own stream: injecting one moves only what it names.
         self.effects = FaultEffects(faults, np.random.default_rng([self.config.seed, 0xFA17]))
         c = self.client
