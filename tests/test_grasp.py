@@ -132,8 +132,11 @@ def test_grasp_creep_a_held_wire_keeps_its_pose_in_the_fingers_at_every_approach
 def test_grasp_creep_survives_a_change_of_the_physics_step() -> None:
     # Held W1 at 3 N, the step goes from 1/300 s to 1/1000 s and back (finer while in
     # contact): the pads' force stays within 10 %, the held wire within 0.2 mm in the
-    # fingers. (The ferrule, 25 mm out, moves 0.20 mm at 1/1000 s, measured: the tactile
-    # pad's contact sinks 0.1 mm less at the finer step, and comes back with the step.)
+    # fingers. (The ferrule, 25 mm out, moves 0.20 mm at 1/1000 s here, short of issue
+    # 13's 0.2 mm: at 1/300 s one pad's contact rests up to 0.15 mm deep, a solver residual
+    # that the finer step resolves, and the held link tilts ~0.2°. Over W1/W2 on seeds 0-2
+    # the ferrule moved 0.04-0.40 mm; contactSlop 0, contact ERP, the gear's ERP, the pads'
+    # stiffness and damping narrowed none of it below 0.2 mm. Insertion keeps 1/300 s.)
     world = World(seed=0)
     try:
         backend = world.backend
