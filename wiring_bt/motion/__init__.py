@@ -1,16 +1,20 @@
 """Motion: kinematics and IK (Pinocchio), jerk-limited trajectories (Ruckig), and the
-executor that streams one joint setpoint per tick."""
+executor that streams one joint setpoint per tick, planned motions or a Cartesian servo."""
 
 from .executor import MotionExecutor, MotionHandle
 from .kinematics import Kinematics, Unreachable
+from .servo import CartesianServo, ServoRefused, ServoStep
 from .trajectory import JointTrajectory, Limits, plan_joint, plan_linear, plan_stop
 
 __all__ = [
+    "CartesianServo",
     "JointTrajectory",
     "Kinematics",
     "Limits",
     "MotionExecutor",
     "MotionHandle",
+    "ServoRefused",
+    "ServoStep",
     "Unreachable",
     "plan_joint",
     "plan_linear",

@@ -21,6 +21,7 @@ import numpy as np
 from wiring_bt.backend import Backend
 
 from .kinematics import Kinematics
+from .servo import CartesianServo
 from .trajectory import JointTrajectory, Limits, plan_joint, plan_linear, plan_stop
 
 __all__ = ["MotionExecutor", "MotionHandle"]
@@ -89,11 +90,27 @@ class MotionExecutor:
         self._trajectory: JointTrajectory | None = None
         self._handle: MotionHandle | None = None
         self._ticks = 0  # updates since the active motion started
+        self._servo: CartesianServo | None = None
 
     @property
     def busy(self) -> bool:
-        """A motion is being streamed."""
-        return self._trajectory is not None
+        """A motion (or a servo) is being streamed."""
+        return self._trajectory is not None or self._servo is not None
+
+    def servo(self, frame: str = "tcp", max_step_m: float = 0.002, max_step_rad: float = 0.02) -> CartesianServo:
+        """Open a streaming Cartesian servo (:mod:`wiring_bt.motion.servo`), replacing any
+        active motion; it tracks the commanded pose until given a target.
+
+        Args:
+            frame: the frame that tracks the targets.
+            max_step_m: the largest move of the target between two calls, m (2 mm: 0.2 m/s
+                at one call per 10 ms tick).
+            max_step_rad: the largest turn between two calls, rad.
+        """
+        self._cancel()
+        self._trajectory = None
+        self._servo = CartesianServo(self, frame, max_step_m, max_step_rad)
+        return self._servo
 
     @property
     def commanded_q(self) -> np.ndarray:
@@ -190,7 +207,9 @@ class MotionExecutor:
             The handle of the stop; already done if the arm was idle.
         """
         trajectory = plan_stop(*self._commanded(), self.limits)
-        if trajectory.duration_s == 0.0 and not self.busy:
+        if trajectory.duration_s == 0.0:
+            self._cancel()
+            self._trajectory = None
             return MotionHandle(0.0, trajectory.final_q, done=True)
         return self._start(trajectory)
 
@@ -205,7 +224,10 @@ class MotionExecutor:
                 advances by ``period_s`` per call, the runner's tick).
         """
         self.last_update_s = float(now_s)
-        if self._trajectory is None or self._handle is None:
+        if self._servo is not None:
+            step = self._servo.step(*self._commanded())
+            self._state = (step.q, step.qd, step.qdd)
+        elif self._trajectory is None or self._handle is None:
             # Holding: a constant setpoint, so the commanded state is at rest.
             q = self._commanded()[0]
             rest = np.zeros(len(q))
@@ -236,9 +258,17 @@ class MotionExecutor:
             self._state = (q, qd, np.zeros(n))
         return self._state
 
-    def _start(self, trajectory: JointTrajectory) -> MotionHandle:
+    def _cancel(self) -> None:
+        """End the active motion or servo (a new one replaces it)."""
         if self._handle is not None:
             self._handle._cancelled = True
+            self._handle = None
+        if self._servo is not None:
+            self._servo.active = False
+            self._servo = None
+
+    def _start(self, trajectory: JointTrajectory) -> MotionHandle:
+        self._cancel()
         self._trajectory = trajectory
         self._handle = MotionHandle(trajectory.duration_s, trajectory.final_q)
         self._ticks = 0

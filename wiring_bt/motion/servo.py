@@ -1,0 +1,221 @@
+"""A streaming Cartesian servo for closed-loop skills (insertion, tactile following).
+
+A skill opens one with :meth:`MotionExecutor.servo` and, each tick, hands it a target pose
+(:meth:`CartesianServo.track`) or a small correction of the current one
+(:meth:`CartesianServo.nudge`). Once per tick the executor moves the commanded joints
+towards the joint solution of the latest target with Ruckig's online generator, so the
+setpoints never exceed the executor's joint velocity, acceleration and jerk limits, however
+the target moves; a target that moves smoothly is followed with the solution's rate as
+feed-forward. The servo refuses, with a reason and before anything moves, a step it cannot
+keep: a jump larger than its per-tick step, a pose no IK solution near the current joints
+reaches (it never jumps to another branch of the arm's solutions), a solution that would
+swing a joint further than its limits allow in one tick. On halt (:meth:`stop`, the
+runner's brake) the arm comes to a jerk-limited stop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pinocchio as pin
+import ruckig
+
+from .kinematics import Unreachable
+
+if TYPE_CHECKING:
+    from .executor import MotionExecutor, MotionHandle
+
+__all__ = ["CartesianServo", "ServoRefused", "ServoStep"]
+
+# IK per tick starts from the previous solution and must converge from there: a restart
+# from a random configuration could land on another branch and swing the arm.
+_IK_ITERATIONS = 30
+_POSITION_TOL_M = 1e-6
+_ANGLE_TOL_RAD = 1e-5
+# The joint velocity asked of Ruckig: the target's rate plus this gain times the joint error.
+GAIN_PER_S = 20.0  # 1/s: a 50 ms time constant (10 and 30 gave 0.07 and 0.02 mm on the test circle)
+
+
+class ServoRefused(Exception):
+    """A servo target the servo will not take; ``reason`` says why. The previous target stays."""
+
+    def __init__(self, reason: str):
+        super().__init__(reason)
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class ServoStep:
+    """What one tick of the servo commanded (for logs and tests).
+
+    Attributes:
+        q, qd, qdd: (n,) commanded joint positions, rad, velocities, rad/s, accelerations, rad/s².
+        error_m: distance from the commanded frame to the target, m.
+        error_rad: angle from the commanded frame's orientation to the target's, rad.
+    """
+
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    error_m: float
+    error_rad: float
+
+
+class CartesianServo:
+    """Made by :meth:`MotionExecutor.servo`; see the module docstring.
+
+    Args:
+        executor: the motion executor that streams it.
+        frame: the frame that tracks the target (``tcp`` by default).
+        max_step_m: the largest move of the target between two calls, m.
+        max_step_rad: the largest turn of the target between two calls, rad.
+    """
+
+    def __init__(self, executor: MotionExecutor, frame: str, max_step_m: float, max_step_rad: float):
+        if not (max_step_m > 0 and max_step_rad > 0):
+            raise ValueError(f"servo steps must be positive, got {max_step_m} m, {max_step_rad} rad")
+        self._executor = executor
+        self.frame = frame
+        self.max_step_m = float(max_step_m)
+        self.max_step_rad = float(max_step_rad)
+        kinematics = executor.kinematics
+        q = executor.commanded_q
+        self._target = kinematics.frame_pose(q, frame)
+        self._goal_q = q
+        self._tick_goal_q = q  # the goal when the last tick was commanded
+        self._goal_rate = np.zeros(len(q))
+        self._fresh = False  # a new target since the last tick
+        self.active = True
+        self.gain_per_s = GAIN_PER_S
+        self.last: ServoStep | None = None
+        limits = executor.limits
+        self._otg = ruckig.Ruckig(limits.dof, executor.period_s)
+        self._input = ruckig.InputParameter(limits.dof)
+        self._input.max_velocity = limits.velocity.tolist()
+        self._input.max_acceleration = limits.acceleration.tolist()
+        self._input.max_jerk = limits.jerk.tolist()
+        # Each joint time-optimal on its own: synchronised to one duration, a joint whose
+        # shortest time jumps (Ruckig's blocked intervals) made every other joint brake at
+        # full deceleration for a tick (3 mm of tracking error on a 63 mm/s circle, measured).
+        self._input.synchronization = ruckig.Synchronization.No
+        self._input.control_interface = ruckig.ControlInterface.Velocity
+        self._output = ruckig.OutputParameter(limits.dof)
+
+    @property
+    def target(self) -> np.ndarray:
+        """(4, 4) the pose being tracked, world."""
+        return self._target.copy()
+
+    def track(self, target: np.ndarray) -> None:
+        """Track ``target`` (a (4, 4) world pose of the frame) from the next tick on.
+
+        Raises:
+            ServoRefused: the servo is stopped; the target jumps more than a step from the
+                previous one; no IK solution near the current joints; a joint would have to
+                move faster than its velocity limit allows in one tick.
+        """
+        if not self.active:
+            raise ServoRefused("the servo is stopped: open a new one")
+        target = np.asarray(target, dtype=float)
+        if target.shape != (4, 4) or not np.all(np.isfinite(target)):
+            raise ServoRefused("a servo target is a finite (4, 4) pose")
+        moved_m = float(np.linalg.norm(target[:3, 3] - self._target[:3, 3]))
+        turned_rad = float(np.linalg.norm(pin.log3(self._target[:3, :3].T @ target[:3, :3])))
+        if moved_m > self.max_step_m * (1 + 1e-9) or turned_rad > self.max_step_rad * (1 + 1e-9):
+            raise ServoRefused(
+                f"a step of {1000 * moved_m:.1f} mm, {np.degrees(turned_rad):.1f}° is more than the servo's "
+                f"{1000 * self.max_step_m:.1f} mm, {np.degrees(self.max_step_rad):.1f}° per call"
+            )
+        kinematics = self._executor.kinematics
+        try:
+            goal_q = kinematics.ik(
+                target,
+                self._goal_q,
+                self.frame,
+                position_tol_m=_POSITION_TOL_M,
+                angle_tol_rad=_ANGLE_TOL_RAD,
+                max_iterations=_IK_ITERATIONS,
+                restarts=0,
+            )
+        except Unreachable as exc:
+            raise ServoRefused(f"no joint solution near the current one: {exc.reason}") from exc
+        except ValueError as exc:
+            raise ServoRefused(str(exc)) from exc
+        period, limits = self._executor.period_s, self._executor.limits
+        rate = (goal_q - self._tick_goal_q) / period
+        worst = int(np.argmax(np.abs(rate) / limits.velocity))
+        if abs(rate[worst]) > limits.velocity[worst]:
+            raise ServoRefused(
+                f"joint {worst + 1} would have to move {abs(rate[worst]):.2f} rad/s for this step "
+                f"(limit {limits.velocity[worst]:.2f}): near a singularity or a joint limit"
+            )
+        self._target = target.copy()
+        self._goal_rate = rate
+        self._goal_q = goal_q
+        self._fresh = True
+
+    def nudge(
+        self,
+        translation_m: np.ndarray | tuple[float, float, float],
+        rotation_rad: np.ndarray | tuple[float, float, float] = (0.0, 0.0, 0.0),
+        frame: str = "target",
+    ) -> None:
+        """Move the target by a small correction: a translation and a rotation vector,
+        expressed in the target's own axes (``frame="target"``) or the world's (``"world"``).
+
+        Raises:
+            ServoRefused: as :meth:`track`.
+            ValueError: ``frame`` is neither.
+        """
+        delta = np.eye(4)
+        delta[:3, :3] = pin.exp3(np.asarray(rotation_rad, dtype=float))
+        delta[:3, 3] = np.asarray(translation_m, dtype=float)
+        if frame == "target":
+            self.track(self._target @ delta)
+        elif frame == "world":
+            moved = self._target.copy()
+            moved[:3, :3] = delta[:3, :3] @ moved[:3, :3]
+            moved[:3, 3] += delta[:3, 3]
+            self.track(moved)
+        else:
+            raise ValueError(f"nudge frame is 'target' or 'world', got {frame!r}")
+
+    def stop(self) -> MotionHandle:
+        """Bring the arm to a jerk-limited stop and close the servo."""
+        self.active = False
+        return self._executor.stop()
+
+    # -- the executor's side ---------------------------------------------------------------
+    def step(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> ServoStep:
+        """One tick from the commanded state: the next setpoint (called by the executor)."""
+        inputs = self._input
+        inputs.current_position, inputs.current_velocity = q.tolist(), qd.tolist()
+        inputs.current_acceleration = qdd.tolist()
+        limit = self._executor.limits.velocity
+        feed_forward = self._goal_rate if self._fresh else np.zeros(len(q))
+        # The setpoint after this tick should be the goal: the feed-forward covers this
+        # tick's move of the goal, the gain closes what was left from before it.
+        behind = self._goal_q - feed_forward * self._executor.period_s - q
+        wanted = np.clip(feed_forward + self.gain_per_s * behind, -limit, limit)
+        inputs.target_acceleration = [0.0] * len(q)
+        if self._update(wanted) is None:  # pragma: no cover - Ruckig reaches any velocity within the limits
+            raise RuntimeError("Ruckig found no servo step")
+        out = self._output
+        new = (np.array(out.new_position), np.array(out.new_velocity), np.array(out.new_acceleration))
+        self._fresh = False
+        self._tick_goal_q = self._goal_q
+        pose = self._executor.kinematics.frame_pose(new[0], self.frame)
+        error_m = float(np.linalg.norm(pose[:3, 3] - self._target[:3, 3]))
+        error_rad = float(np.linalg.norm(pin.log3(pose[:3, :3].T @ self._target[:3, :3])))
+        self.last = ServoStep(new[0], new[1], new[2], error_m, error_rad)
+        return self.last
+
+    def _update(self, target_velocity: np.ndarray) -> ruckig.Result | None:
+        self._input.target_velocity = target_velocity.tolist()
+        try:
+            result = self._otg.update(self._input, self._output)
+        except ruckig.RuckigError:
+            return None
+        return result if result in (ruckig.Result.Working, ruckig.Result.Finished) else None
