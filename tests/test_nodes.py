@@ -118,7 +118,7 @@ def test_for_each_exposes_items_and_stops_at_the_first_failure(tree_file, regist
     )
     assert tick_to_end(tree, context) == Status.FAILURE
     assert [f["message"] for f in context.events.named("log.message")] == ["W1", "W2"]
-    assert tree.root.failure_reason == "item 2 of 3 failed"
+    assert tree.root.failure_reason == "item 2 of 3 failed: 'check' succeeded, and it is inverted"
 
 
 def test_for_each_over_nothing_succeeds_without_ticking_its_child(tree_file, registry) -> None:

@@ -170,7 +170,7 @@ def test_a_fault_the_backend_cannot_apply_is_an_error(tree_file, registry) -> No
         (["--inject", "bad_grsp"], "unknown fault 'bad_grsp' (did you mean 'bad_grasp'?)"),
         (["--backend", "nonne"], "unknown backend 'nonne' (did you mean 'none'?)"),
         (["--scene", "switchgear"], "backend 'none' has no scenes (got scene 'switchgear')"),
-        (["--max-time", "-1"], "--max-time must be positive, got -1"),
+        (["--max-time", "-1"], "--max-time must be a positive number of seconds, got -1"),
         (["--seed", "-3"], "--seed must be >= 0, got -3"),
     ],
 )
@@ -225,7 +225,7 @@ def test_ctrl_c_halts_records_everything_and_exits_130(tree_file, tmp_path) -> N
     assert "Traceback" not in err
     summary = assert_complete(run_dir)
     assert summary["status"] == "INTERRUPTED"
-    assert summary["reason"] == "interrupted (Ctrl-C)"
+    assert summary["reason"] == "interrupted (Ctrl-C, SIGINT)"
     assert 0.2 < summary["sim_time_s"] < 30
     names = [e["event"] for e in events_of(run_dir)]
     assert "run.halt" in names

@@ -13,7 +13,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from . import __version__
+from . import __version__, signals
 from .build import build_tree
 from .errors import TreeError, UserError
 from .registry import NodeType, Param, default_registry
@@ -50,6 +50,12 @@ def resolve_tree(arg: str) -> Path:
     raise UserError(f"{arg}: no such tree file (bundled trees: {names})")
 
 
+def _out_path(text: str) -> Path:
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty path (give a directory, or leave --out out for logs/...)")
+    return Path(text)
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="wiring-bt",
@@ -74,7 +80,9 @@ def _parser() -> argparse.ArgumentParser:
         help="inject a fault (repeatable), e.g. bad_grasp:wire=W1,attempt=1",
     )
     run.add_argument("--max-time", type=float, metavar="SECONDS", help="fail once this much robot time has passed")
-    run.add_argument("--out", type=Path, metavar="DIR", help="run directory (default: logs/<UTC time>-<tree>-s<seed>)")
+    run.add_argument(
+        "--out", type=_out_path, metavar="DIR", help="run directory (default: logs/<UTC time>-<tree>-s<seed>)"
+    )
     run.add_argument("--quiet", action="store_true", help="print only the final line")
 
     validate = sub.add_parser("validate", help="check tree files before anything moves")
@@ -107,8 +115,15 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    early = signals.requested()
+    if early is not None and args.command != "run":
+        print(f"wiring-bt: {early.reason}", file=sys.stderr)
+        return 130
     try:
-        return _COMMANDS[args.command](args)
+        if args.command == "run":  # the runner halts, stops the robot and records on a signal
+            return _COMMANDS[args.command](args)
+        with signals.default_handling():
+            return _COMMANDS[args.command](args)
     except TreeError as exc:
         print(str(exc), file=sys.stderr)
         count = len(exc.problems)
@@ -118,7 +133,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"wiring-bt: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
-        print("wiring-bt: interrupted", file=sys.stderr)
+        print("wiring-bt: interrupted (Ctrl-C, SIGINT)", file=sys.stderr)
         return 130
     except BrokenPipeError:
         # The reader went away (`wiring-bt skills | head`): stop quietly.
@@ -156,7 +171,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
-    problems = []
+    """Check every file given; report every problem of every file, then exit 2 if any."""
+    problems, errors = [], []
     for arg in args.trees:
         try:
             path = resolve_tree(arg)
@@ -165,13 +181,15 @@ def _cmd_validate(args: argparse.Namespace) -> int:
             problems.extend(exc.problems)
             continue
         except UserError as exc:
-            print(f"wiring-bt: error: {exc}", file=sys.stderr)
-            return EXIT_USAGE
+            errors.append(str(exc))
+            continue
         count = sum(1 for _ in spec.reachable())
         print(f"ok  {display_path(path)}  ({count} nodes, {len(spec.subtrees)} subtrees)")
+    for error in errors:
+        print(f"wiring-bt: error: {error}", file=sys.stderr)
     if problems:
         raise TreeError(problems)
-    return 0
+    return EXIT_USAGE if errors else 0
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
@@ -181,7 +199,7 @@ def _cmd_show(args: argparse.Namespace) -> int:
     if fmt in ("unicode", "ascii", "dot"):
         text = dot_tree(tree) if fmt == "dot" else text_tree(tree, fmt)
         if args.output:
-            args.output.write_text(text, encoding="utf-8")
+            _write_output(args.output, text)
             print(f"wrote {display_path(args.output)}")
         else:
             sys.stdout.write(text)
@@ -190,6 +208,13 @@ def _cmd_show(args: argparse.Namespace) -> int:
     render_graphviz(dot_tree(tree), fmt, target)
     print(f"wrote {display_path(target)}")
     return 0
+
+
+def _write_output(path: Path, text: str) -> None:
+    try:
+        path.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise UserError(f"-o {path}: cannot write it ({exc.strerror or exc})") from exc
 
 
 def _describe_param(param: Param) -> str:
@@ -307,5 +332,7 @@ _COMMANDS = {
 }
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+if __name__ == "__main__":  # python -m wiring_bt.cli: as the installed command (signals first)
+    from wiring_bt.entry import main as _entry_main
+
+    sys.exit(_entry_main())

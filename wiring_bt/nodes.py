@@ -280,6 +280,32 @@ class Log(Leaf):
 # decorators ---------------------------------------------------------------------------------
 
 
+class Inverter(py_trees.decorators.Inverter):
+    """py_trees' Inverter that keeps the run's failures true: a failure below it that it
+    turns into success is withdrawn from the summary's ``failures`` (``node.absorbed``), and
+    a success it turns into failure is reported, with a reason."""
+
+    def __init__(self, name: str, child: py_trees.behaviour.Behaviour):
+        super().__init__(name=name, child=child)
+        self.failure_reason: str | None = None
+        self.context = RunContext()
+        self.node_path = name
+
+    def setup(self, **kwargs: Any) -> None:
+        self.context = _context(kwargs, self)
+
+    def initialise(self) -> None:
+        self.failure_reason = None
+
+    def update(self) -> Status:
+        status = super().update()
+        if status == Status.FAILURE:
+            report_failure(self, f"'{self.decorated.name}' succeeded, and it is inverted")
+        elif status == Status.SUCCESS and self.decorated.status == Status.FAILURE:
+            self.context.events.emit("node.absorbed", node_path=self.node_path, level="debug")
+        return status
+
+
 class Retry(py_trees.decorators.Retry):
     """py_trees' Retry that also writes the attempt number (1-based) and reports attempts."""
 
@@ -581,7 +607,7 @@ def register_builtins(registry: Registry) -> None:
         _decorator(
             "inverter",
             "Swap the child's success and failure.",
-            lambda n, p, c: py_trees.decorators.Inverter(name=n, child=c),
+            lambda n, p, c: Inverter(n, c),
         )
     )
     registry.register(

@@ -11,6 +11,7 @@ import dataclasses
 import json
 import logging
 import os
+import re
 import time
 from collections.abc import Mapping
 from datetime import datetime, timezone
@@ -67,9 +68,19 @@ def _dumps(event: Mapping[str, Any], **kwargs: Any) -> str:
     return json.dumps(jsonable(event), **kwargs)
 
 
+def safe_name(text: str, limit: int = 64) -> str:
+    """``text`` as one path component: letters, digits, ``.``, ``_`` and ``-`` kept, any
+    other run of characters (``/``, ``..``, spaces, control characters) one ``_``; at most
+    ``limit`` characters; never empty, never starting with a dot."""
+    name = re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("._")[:limit]
+    return name or "tree"
+
+
 def default_run_dir(tree_name: str, seed: int, base: Path = Path("logs")) -> Path:
-    """``logs/<UTC time>-<tree>-s<seed>/``, made unique with a suffix if it exists."""
+    """``logs/<UTC time>-<tree>-s<seed>/``, made unique with a suffix if it exists; the
+    tree's name is made safe (:func:`safe_name`), so the directory is always inside ``base``."""
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    tree_name = safe_name(tree_name)
     candidate = base / f"{stamp}-{tree_name}-s{seed}"
     suffix = 1
     while candidate.exists():
@@ -109,8 +120,11 @@ class EventLog:
 
     def _to_console(self, logger: Any, method: str, event: dict[str, Any]) -> dict[str, Any]:
         if self.console is not None and (event["event"] in CONSOLE_EVENTS or method in ("warning", "error")):
-            self.console.write(console_line(event) + "\n")
-            self.console.flush()
+            try:
+                self.console.write(console_line(event) + "\n")
+                self.console.flush()
+            except (OSError, ValueError):  # the terminal went away (SIGHUP): the file still gets it
+                self.console = None
         return event
 
     def emit(self, event: str, **fields: Any) -> None:
@@ -126,6 +140,11 @@ class EventLog:
                     "sim_time_s": round(self.clock.now_s, 6),
                 }
             )
+        elif event == "node.absorbed":  # an inverter made these failures a success: none of the run's
+            below, now = f"{fields.get('node_path')}/", round(self.clock.now_s, 6)
+            kept = [f for f in self.failures if not (f["node"].startswith(below) and f["sim_time_s"] == now)]
+            self.failures_total -= len(self.failures) - len(kept)
+            self.failures = kept
         getattr(self._log, level if level in ("debug", "info", "warning", "error") else "info")(event, **fields)
 
     def close(self) -> None:

@@ -3,20 +3,19 @@ the run record.
 
 Each tick: tick the tree once, then ``backend.step(period)``. Robot time is ticks × period,
 so a run is exact and independent of the wall clock (``--realtime`` only paces it). On
-Ctrl-C (or SIGTERM) the loop finishes the current tick, halts every RUNNING node, stops the
-robot safely and writes the complete record; exit status 130.
+Ctrl-C, SIGTERM or SIGHUP (:mod:`wiring_bt.signals`) the loop finishes the current tick,
+halts every RUNNING node, stops the robot safely and writes the complete record, the signal
+named in the reason; exit status 130.
 """
 
 from __future__ import annotations
 
-import contextlib
 import functools
-import signal
+import math
 import sys
-import threading
 import time
 import traceback
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -34,6 +33,7 @@ from .faults import FaultPlan, Scope, parse_plan
 from .nodes import failure_reason_of
 from .record import RunRecord, default_run_dir
 from .registry import Registry, default_registry
+from .signals import StopRequest, catch
 from .spec import TreeSpec, display_path, load_tree
 from .viz import dot_tree, have_graphviz, render_graphviz, text_tree
 
@@ -92,8 +92,10 @@ def prepare(tree_path: str | Path, options: RunOptions, registry: Registry | Non
         UserError: anything wrong with the input (TreeError for the tree file).
     """
     registry = registry or default_registry()
-    if options.max_time_s is not None and options.max_time_s <= 0:
-        raise UserError(f"--max-time must be positive, got {options.max_time_s:g}")
+    if options.max_time_s is not None and not (math.isfinite(options.max_time_s) and options.max_time_s > 0):
+        raise UserError(f"--max-time must be a positive number of seconds, got {options.max_time_s:g}")
+    if options.out_dir is not None:
+        check_out_dir(options.out_dir)
     spec = load_tree(tree_path, registry, backend_kind=options.backend)
     kind = spec.backend.get("kind", DEFAULT_BACKEND)
     factory = registry.backend(kind)
@@ -121,25 +123,20 @@ def prepare(tree_path: str | Path, options: RunOptions, registry: Registry | Non
     return Prepared(spec, build_tree(spec, registry), config, plan, period_s, registry)
 
 
-@contextlib.contextmanager
-def _interrupt_flag() -> Iterator[threading.Event]:
-    """An event set by the first Ctrl-C / SIGTERM; a second Ctrl-C raises at once."""
-    flag = threading.Event()
-    if threading.current_thread() is not threading.main_thread():
-        yield flag
-        return
+def check_out_dir(path: Path) -> None:
+    """Refuse, before the run, a ``--out`` that cannot hold a run directory (UserError)."""
+    if not str(path).strip():
+        raise UserError("--out: an empty path (give a directory, or leave --out out for logs/...)")
+    if path.exists() and not path.is_dir():
+        raise UserError(f"--out {path}: exists and is not a directory")
+    existing = next((p for p in path.absolute().parents if p.exists()), None)
+    if existing is not None and not existing.is_dir():
+        raise UserError(f"--out {path}: {display_path(existing)} is not a directory")
+    # Anything else (/proc, no permission, ...) fails making the directory: a UserError too.
 
-    def handler(signum: int, frame: Any) -> None:
-        if flag.is_set() and signum == signal.SIGINT:
-            raise KeyboardInterrupt
-        flag.set()
 
-    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield flag
-    finally:
-        for sig, old in previous.items():
-            signal.signal(sig, old)
+class _Stopped(Exception):
+    """A stop signal came before the tree was first ticked."""
 
 
 class Runner:
@@ -154,13 +151,19 @@ class Runner:
         self._last: dict[Any, Status] = {}
         self.motion: Any = None
         self._fault_acts: dict[str, int] = {}
+        self._tree_ticks = 0  # how often the tree was ticked (braking after a halt is not)
+        self._brake_ticks = 0
 
     def run(self, backend_factory: Any = None) -> RunResult:
         prepared, options = self.prepared, self.options
         factory = backend_factory or prepared.registry.backend(prepared.config.kind)
         backend: Backend = factory(prepared.config)  # may raise UserError (bad scene, ...)
         run_dir = options.out_dir or default_run_dir(prepared.spec.name, prepared.config.seed)
-        record = RunRecord(run_dir, self.clock, options.console)
+        try:
+            record = RunRecord(run_dir, self.clock, options.console)
+        except OSError as exc:
+            backend.close()
+            raise UserError(f"cannot write the run directory {run_dir}: {exc.strerror or exc}") from exc
         self.record = record
         events = record.events
         self._write_pictures()
@@ -182,8 +185,11 @@ class Runner:
             seed=prepared.config.seed,
             run_dir=str(run_dir),
         )
+        stop: StopRequest | None = None
         try:
-            with _interrupt_flag() as interrupted:
+            with catch() as stop:
+                if stop.is_set():  # a signal before anything started: nothing to halt
+                    raise _Stopped
                 backend.start(prepared.plan)
                 for fault in prepared.plan.faults:
                     events.emit("fault.injected", fault=str(fault), **fault.params)
@@ -191,9 +197,10 @@ class Runner:
                 self._drain(backend)  # scene-time faults act as the world is built
                 context.motion = self.motion = make_motion(backend, self.clock.period_s)
                 self.tree.setup(context)
-                status, reason = self._loop(backend, interrupted, wall0)
-        except KeyboardInterrupt:
-            status, reason = "INTERRUPTED", "interrupted (Ctrl-C)"
+                status, reason = self._loop(backend, stop, wall0)
+        except (KeyboardInterrupt, _Stopped):
+            status = "INTERRUPTED"
+            reason = stop.reason if stop is not None and stop.is_set() else "interrupted (Ctrl-C, SIGINT)"
         except UserError as exc:  # bad input found only at run time (e.g. by the backend)
             status, reason, error = "ERROR", str(exc), exc
         except Exception as exc:
@@ -221,9 +228,11 @@ class Runner:
             "backend": prepared.config.kind,
             "scene": prepared.config.scene,
             "period_s": self.clock.period_s,
-            "sim_time_s": round(self.clock.now_s, 6),
+            # Robot time of the last tree tick (the first is at 0): (ticks - 1) x period.
+            "sim_time_s": round(max(self._tree_ticks - 1, 0) * self.clock.period_s, 6),
             "wall_time_s": round(time.perf_counter() - wall0, 4),
-            "ticks": self.clock.ticks + 1,
+            "ticks": self._tree_ticks,
+            "brake_s": round(self._brake_ticks * self.clock.period_s, 6),
             "faults": [{**f.as_dict(), "acted": self._fault_acts.get(str(f), 0)} for f in prepared.plan.faults],
             "failures": events.failures,
             "failures_total": events.failures_total,
@@ -241,17 +250,18 @@ class Runner:
         record.close()
         return RunResult(status, exit_code, run_dir, summary)
 
-    def _loop(self, backend: Backend, interrupted: threading.Event, wall0: float) -> tuple[str, str | None]:
+    def _loop(self, backend: Backend, stop: StopRequest, wall0: float) -> tuple[str, str | None]:
         period, max_time = self.clock.period_s, self.options.max_time_s
         while True:
             root_status = self.tree.tick()
+            self._tree_ticks += 1
             self._observe()
             if root_status == Status.SUCCESS:
                 return "SUCCESS", None
             if root_status == Status.FAILURE:
                 return "FAILURE", None
-            if interrupted.is_set():
-                return "INTERRUPTED", "interrupted (Ctrl-C)"
+            if stop.is_set():
+                return "INTERRUPTED", stop.reason
             if max_time is not None and self.clock.now_s + TIME_EPS_S >= max_time:
                 return "FAILURE", f"--max-time {max_time:g} s of robot time reached"
             # One setpoint per step: the motion layer streams exactly what the backend runs.
@@ -321,6 +331,7 @@ class Runner:
             motion.update(self.clock.now_s)
             backend.step(self.clock.period_s)
             self.clock.advance()
+            self._brake_ticks += 1
             self._drain(backend)
         self.record.events.emit("run.braked", stopped=not motion.busy)
 

@@ -112,8 +112,13 @@ class _Parser:
     def parse_file(self, path: Path, include: tuple[str, Location] | None = None) -> _FileSpec | None:
         name = display_path(path)
         doc, problems = load_yaml(path, name)
-        if include is not None and problems and problems[0].message == "file not found":
-            self.problem(include[1], f"included file '{include[0]}' not found (looked for {name})")
+        if include is not None and problems and problems[0].loc == Location(name, 1, 1) and doc is None:
+            # Unreadable as a whole (missing, a directory, a device...): the include line is at fault.
+            why = problems[0].message
+            if why == "file not found":
+                self.problem(include[1], f"included file '{include[0]}' not found (looked for {name})")
+            else:
+                self.problem(include[1], f"included file '{include[0]}' ({name}): {why}")
             return None
         self.problems.extend(problems)
         if doc is None:
@@ -132,7 +137,7 @@ class _Parser:
                 )
         if "version" not in doc:
             self.problem(doc.loc, "missing 'version: 1'")
-        elif doc["version"] != FORMAT_VERSION:
+        elif type(doc["version"]) is not int or doc["version"] != FORMAT_VERSION:  # not 1.0, not true
             self.problem(
                 doc.value_locs["version"],
                 f"unsupported format version {doc['version']!r} (this wiring-bt reads version 1)",
@@ -290,7 +295,7 @@ def load_tree(path: str | Path, registry: Registry | None = None, backend_kind: 
         raise TreeError(parser.problems)
     doc = main.doc
     subtrees, subtree_locs = dict(main.subtrees), dict(main.subtree_locs)
-    _load_includes(parser, main, subtrees, subtree_locs, [path.resolve()])
+    _load_includes(parser, main, subtrees, subtree_locs, [path.resolve()], {path.resolve()})
 
     if main.root is None and "root" not in doc:
         parser.problem(doc.loc, "missing 'root:' (the node the tree starts from)")
@@ -321,8 +326,9 @@ def load_tree(path: str | Path, registry: Registry | None = None, backend_kind: 
             backend=backend,
             blackboard=blackboard,
         )
-        _check_blackboard(parser, spec)
-        _check_robot(parser, spec, registry)
+        if _check_size(parser, spec):
+            _check_blackboard(parser, spec)
+            _check_robot(parser, spec, registry)
     if parser.problems:
         raise TreeError(parser.problems)
     return spec
@@ -334,7 +340,11 @@ def _load_includes(
     subtrees: dict[str, NodeSpec],
     subtree_locs: dict[str, Location],
     stack: list[Path],
+    loaded: set[Path],
 ) -> None:
+    """Read ``file``'s includes, depth first. A file already read (included twice, or by two
+    libraries: a diamond) is the same library, read once; two *different* files defining
+    one subtree name are a clash."""
     doc = file.doc
     if "include" not in doc:
         return
@@ -348,14 +358,17 @@ def _load_includes(
         parser.problem(doc.value_locs["include"], "'include' is a path or a list of paths")
         return
     for value, loc in items:
-        if not isinstance(value, str):
-            parser.problem(loc, "an include is a path (relative to this file)")
+        if not isinstance(value, str) or not value.strip():
+            parser.problem(loc, "an include is a path to a tree file (relative to this file)")
             continue
         target = (file.path.parent / value).resolve()
         if target in stack:
             cycle = " -> ".join(display_path(p) for p in [*stack[stack.index(target) :], target])
             parser.problem(loc, f"include cycle: {cycle}")
             continue
+        if target in loaded:
+            continue
+        loaded.add(target)
         included = parser.parse_file(file.path.parent / value, include=(value, loc))
         if included is None:
             continue
@@ -368,7 +381,7 @@ def _load_includes(
                 continue
             subtrees[name] = node
             subtree_locs[name] = included.subtree_locs[name]
-        _load_includes(parser, included, subtrees, subtree_locs, [*stack, target])
+        _load_includes(parser, included, subtrees, subtree_locs, [*stack, target], loaded)
 
 
 def _check_backend(parser: _Parser, doc: LocDict, registry: Registry, override: str | None) -> dict[str, Any]:
@@ -445,6 +458,37 @@ def _check_subtree_refs(parser: _Parser, roots: list[NodeSpec], subtrees: dict[s
 
     for name in sorted(subtrees):
         visit(name, [])
+
+
+MAX_TREE_NODES = 10_000  # nodes the tree builds, each subtree once per reference
+
+
+def _check_size(parser: _Parser, spec: TreeSpec) -> bool:
+    """Refuse a tree that would build more than MAX_TREE_NODES nodes (subtree references
+    nest: ten levels of two references each build a thousand copies). False if refused."""
+    sizes: dict[str, int] = {}
+
+    def size(node: NodeSpec) -> int:
+        total = 0
+        for spec_node in node.walk():
+            total += 1
+            target = spec_node.params.get("tree") if spec_node.type == "subtree" else None
+            if isinstance(target, str) and target in spec.subtrees:
+                if target not in sizes:
+                    sizes[target] = -1  # recursion is reported elsewhere: count it once
+                    sizes[target] = size(spec.subtrees[target])
+                total += max(sizes[target], 0)
+            if total > MAX_TREE_NODES:
+                return total
+        return total
+
+    built = size(spec.root)
+    if built > MAX_TREE_NODES:
+        parser.problem(
+            spec.root.loc, f"the tree builds more than {MAX_TREE_NODES} nodes, subtrees expanded (the limit)"
+        )
+        return False
+    return True
 
 
 def _check_blackboard(parser: _Parser, spec: TreeSpec) -> None:
