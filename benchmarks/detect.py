@@ -21,18 +21,13 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 import tempfile
 from pathlib import Path
 
-# benchmarks/sim.py sits beside this file: with this folder first on sys.path, "sim" would be
-# that script instead of the simulator package the backend plugin imports.
-sys.path[:] = [e for e in sys.path if Path(e or ".").resolve() != Path(__file__).resolve().parent]
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from wiring_bt.registry import default_registry  # noqa: E402
-from wiring_bt.runner import Runner, RunOptions, prepare  # noqa: E402
+from wiring_bt.registry import default_registry
+from wiring_bt.runner import Runner, RunOptions, prepare
 
 TREE = """
 version: 1

@@ -195,6 +195,9 @@ class Succeed(Leaf):
 
     NAME = "succeed"
 
+    def update(self) -> Status:  # the shortest path: no params to resolve, nothing to run
+        return Status.SUCCESS
+
 
 class Fail(Leaf):
     """Fail at once, with a reason."""
@@ -204,6 +207,12 @@ class Fail(Leaf):
 
     def run(self, reason: str) -> None:
         raise SkillFailure(reason)
+
+    def update(self) -> Status:
+        if self._dynamic:  # "{key}" in the reason: resolved (and its problems reported) by run()
+            return super().update()
+        report_failure(self, self.params["reason"])
+        return Status.FAILURE
 
 
 class Wait(Leaf):

@@ -45,8 +45,13 @@ CONSOLE_EVENTS = frozenset(
 MAX_SUMMARY_FAILURES = 500
 
 
+_PLAIN = frozenset({str, int, float, bool})
+
+
 def jsonable(value: Any) -> Any:
     """Plain JSON data for numpy arrays, dataclasses, paths and mappings."""
+    if value is None or type(value) in _PLAIN:  # the common case first: most fields are plain
+        return value
     if isinstance(value, np.ndarray):
         return value.tolist()
     if isinstance(value, np.generic):
@@ -141,11 +146,18 @@ class EventLog:
                 }
             )
         elif event == "node.absorbed":  # an inverter made these failures a success: none of the run's
-            below, now = f"{fields.get('node_path')}/", round(self.clock.now_s, 6)
-            kept = [f for f in self.failures if not (f["node"].startswith(below) and f["sim_time_s"] == now)]
-            self.failures_total -= len(self.failures) - len(kept)
-            self.failures = kept
+            self._withdraw(f"{fields.get('node_path')}/", round(self.clock.now_s, 6))
         getattr(self._log, level if level in ("debug", "info", "warning", "error") else "info")(event, **fields)
+
+    def _withdraw(self, below: str, now_s: float) -> None:
+        """Drop this tick's failures of nodes under ``below`` (they sit at the list's end)."""
+        index = len(self.failures)
+        while index > 0 and self.failures[index - 1]["sim_time_s"] == now_s:
+            index -= 1
+        recent = self.failures[index:]
+        kept = [f for f in recent if not f["node"].startswith(below)]
+        self.failures_total -= len(recent) - len(kept)
+        self.failures[index:] = kept
 
     def close(self) -> None:
         self._file.close()

@@ -4,7 +4,7 @@ and the cost of a camera frame at the detector's resolution.
 Baselines measured in the same run: the same carry with every wire simulated awake (the
 naive world, no sleeping), and the same camera at 640×480.
 
-    python benchmarks/sim.py [--quick]
+    python benchmarks/sim_speed.py [--quick]
 
 Last line: {"real_time_factor": ..., "render_ms": ..., "render_resolution": [w, h], ...}
 """
@@ -14,17 +14,11 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 import time
-from pathlib import Path
 
-# This file is benchmarks/sim.py: Python puts its folder first on sys.path, where "sim"
-# would be this script, not the package.
-sys.path[:] = [e for e in sys.path if Path(e or ".").resolve() != Path(__file__).resolve().parent]
-
-from sim.backend import PyBulletBackend  # noqa: E402
-from sim.camera import CameraSpec, MountedCamera  # noqa: E402
-from sim.harness import World  # noqa: E402
+from sim.backend import PyBulletBackend
+from sim.camera import CameraSpec, MountedCamera
+from sim.harness import World
 
 CARRY_MOVES = ([0.0, 0.08, 0.04], [0.0, -0.08, -0.04])  # m: out and back with the wire
 
