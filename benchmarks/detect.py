@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wiring_bt.registry import default_registry
+from wiring_bt.builtins import default_registry
 from wiring_bt.runner import Runner, RunOptions, prepare
 
 TREE = """

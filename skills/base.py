@@ -21,11 +21,12 @@ Example::
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import ClassVar
 
-from wiring_bt.backend import Backend
+from wiring_bt.backend import RobotBackend
 from wiring_bt.errors import BackendError
-from wiring_bt.nodes import Leaf, SkillFailure
+from wiring_bt.leaf import Leaf, SkillFailure
+from wiring_bt.motion import Motion
 
 __all__ = ["Skill", "SkillFailure"]
 
@@ -37,13 +38,17 @@ class Skill(Leaf):
     REPORTS: ClassVar[bool] = True
 
     @property
-    def backend(self) -> Backend:
+    def backend(self) -> RobotBackend:
+        """The robot (the backend protocol with an arm: :class:`~wiring_bt.backend.RobotBackend`)."""
         backend = self.context.backend
         if backend is None:
             raise BackendError(f"{self.NAME}: no backend was given in setup(context=...)")
-        return backend
+        return backend  # type: ignore[return-value]  # NEEDS_ROBOT: the tree was checked for an arm
 
     @property
-    def motion(self) -> Any:
-        """The motion layer (kinematics, trajectories, setpoint executor) of the run."""
-        return self.context.motion
+    def motion(self) -> Motion:
+        """The motion layer of the run, as skills may use it (:class:`~wiring_bt.motion.Motion`)."""
+        motion = self.context.motion
+        if motion is None:
+            raise BackendError(f"{self.NAME}: this run has no motion layer (the backend has no arm)")
+        return motion

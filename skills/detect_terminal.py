@@ -95,6 +95,11 @@ class DetectTerminal(Skill):
         Param("out", "key", "terminal_pose", "blackboard key written with the TerminalObservation", writes=True),
     )
 
+    def load(self) -> None:
+        from .learning.detector import load_detector
+
+        self._model = load_detector()
+
     def run(
         self,
         wire: str,
@@ -109,7 +114,7 @@ class DetectTerminal(Skill):
     ) -> Iterator[None]:
         from wiring_bt.motion.kinematics import Unreachable
 
-        from .learning.detector import detect, load_detector
+        from .learning.detector import detect
         from .perception.terminal_frame import NoTerminal, estimate_terminal_frame
 
         backend = self.backend
@@ -119,7 +124,7 @@ class DetectTerminal(Skill):
         ferrule = named[f"{wire}.ferrule"].matrix()
         expected = ferrule[:3, 3] + ferrule[:3, 0] * 0.009  # the nominal ferrule's middle
         count = views + (attempt - 1) * extra_views_per_attempt
-        model = load_detector()
+        model = self._model
         centres_o, centres_d, tips_o, tips_d = [], [], [], []
         black = bad = 0
         for camera_pose in view_path(expected, count, height_m, path_m, path):

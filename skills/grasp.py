@@ -77,11 +77,7 @@ class GraspWire(MotionSkill, GripperSkill):
             yield from self.follow(self.motion.move_linear(target, speed_m_s=0.05))
         except Unreachable as exc:
             raise SkillFailure(f"cannot reach the grasp: {exc.reason}") from None
-        self.backend.command_gripper(0.0, force_n)
-        yield from self.wait_for_fingers()
-        width = self.backend.gripper_state().width_m
-        if width < 0.0005:
-            raise SkillFailure(f"the gripper closed on nothing (width {1000 * width:.1f} mm)")
+        yield from self.close_on_object(force_n)
         self.context.blackboard.set(out, Pose.from_matrix(target))
 
 
@@ -101,6 +97,12 @@ class VerifyGrasp(MotionSkill):
         Param("retract_m", "float", 0.05, "how far to retract after opening on a bad grasp", minimum=0.0),
         Param("weights", "str", "", "classifier weights (default: the shipped ones)"),
     )
+
+    def load(self) -> None:
+        from .learning.grasp_classifier import load_classifier
+
+        if "weights" not in self._dynamic:  # a "{key}" path is known only at the tick
+            load_classifier(self.params.get("weights") or None)
 
     def run(self, threshold: float, retract_m: float, weights: str) -> Iterator[None]:
         from .learning.grasp_classifier import good_probability, load_classifier, trained_threshold
@@ -179,7 +181,7 @@ class PlaceWire(MotionSkill, GripperSkill):
         except Unreachable as exc:
             raise SkillFailure(f"cannot reach the place to put the wire down: {exc.reason}") from None
         # Where the arm really is (encoders), not where it was told to go.
-        reached = self.motion.kinematics.frame_pose(self.backend.joint_state().positions_rad)
+        reached = self.motion.frame_pose(self.backend.joint_state().positions_rad)
         off_m = float(np.linalg.norm(reached[:3, 3] - target[:3, 3]))
         cos = (np.trace(reached[:3, :3].T @ target[:3, :3]) - 1) / 2
         off_deg = float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))

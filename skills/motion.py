@@ -22,6 +22,7 @@ from .base import Skill, SkillFailure
 GRIPPER_SETTLE_S = 0.05  # fingers count as stopped after this long ...
 GRIPPER_STILL_M = 0.0001  # ... within this band of width
 GRIPPER_TIMEOUT_S = 3.0  # Panda fingers move at 0.05 m/s: 4 cm in 0.8 s, with margin
+CLOSED_ON_NOTHING_M = 0.0005  # fingers closer than this hold nothing (the thinnest wire is 2 mm)
 
 
 class MotionSkill(Skill):
@@ -40,7 +41,7 @@ class MotionSkill(Skill):
 
     def tcp_now(self) -> np.ndarray:
         """(4, 4) the TCP pose the executor last commanded."""
-        return self.motion.kinematics.frame_pose(self.motion.commanded_q)
+        return self.motion.frame_pose()
 
     def move_by(self, offset_m: Sequence[float], speed_m_s: float) -> Iterator[None]:
         """A straight line from here by a world offset (use with ``yield from``).
@@ -148,6 +149,15 @@ class GripperSkill(Skill):
                 return
         raise SkillFailure(f"gripper still moving after {GRIPPER_TIMEOUT_S:g} s")
 
+    def close_on_object(self, force_n: float) -> Iterator[None]:
+        """Close the fingers with ``force_n`` and wait until they stop; fail if they closed
+        on nothing (use with ``yield from``)."""
+        self.backend.command_gripper(0.0, force_n)
+        yield from self.wait_for_fingers()
+        width = self.backend.gripper_state().width_m
+        if width < CLOSED_ON_NOTHING_M:
+            raise SkillFailure(f"the gripper closed on nothing (width {1000 * width:.1f} mm)")
+
 
 class OpenGripper(GripperSkill):
     """Open the fingers to a width between the pads."""
@@ -173,11 +183,11 @@ class CloseGripper(GripperSkill):
     )
 
     def run(self, force_n: float, expect_object: bool) -> Iterator[None]:
+        if expect_object:
+            yield from self.close_on_object(force_n)
+            return
         self.backend.command_gripper(0.0, force_n)
         yield from self.wait_for_fingers()
-        width = self.backend.gripper_state().width_m
-        if expect_object and width < 0.0005:
-            raise SkillFailure(f"the gripper closed on nothing (width {1000 * width:.1f} mm)")
 
 
 MOTION_SKILLS = (MoveHome, MoveTo, MoveLinear, OpenGripper, CloseGripper)

@@ -8,66 +8,19 @@ import sys
 import textwrap
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
 import pytest
 
 from skills.base import Skill, SkillFailure
-from wiring_bt import nodes
-from wiring_bt.backend import BackendConfig, GripperState, JointState, NullBackend, TactileFrame, Wrench
-from wiring_bt.faults import FaultPlan, Scope
+from wiring_bt.backend import NullBackend
+from wiring_bt.builtins import register_builtins
 from wiring_bt.registry import Param, Registry, load_plugins
+from wiring_bt.testing import ScriptedBackend
 
 REPO = Path(__file__).resolve().parents[1]
 BAD_TREES = Path(__file__).parent / "trees" / "bad"
-
-
-class ScriptedBackend(NullBackend):
-    """A robot backend that only records what it was told: for skills tests."""
-
-    name: ClassVar[str] = "scripted"
-    provides_robot: ClassVar[bool] = True
-    supported_faults: ClassVar[frozenset[str]] = frozenset({"bad_grasp"})
-    instances: ClassVar[list[ScriptedBackend]] = []
-
-    def __init__(self, config: BackendConfig):
-        super().__init__(BackendConfig(kind="none"))
-        self.config = config
-        self.calls: list[tuple[str, Any]] = []
-        self.faults = FaultPlan()
-        ScriptedBackend.instances.append(self)
-
-    def start(self, faults: FaultPlan) -> None:
-        self.faults = faults
-        self.calls.append(("start", faults))
-
-    def on_scope(self, scope: Scope) -> None:
-        self.calls.append(("on_scope", scope))
-
-    def command_joints(self, positions_rad: np.ndarray) -> None:
-        self.calls.append(("command_joints", positions_rad))
-
-    def command_gripper(self, width_m: float, force_n: float) -> None:
-        self.calls.append(("command_gripper", (width_m, force_n)))
-
-    def joint_state(self) -> JointState:
-        return JointState(np.zeros(7), np.zeros(7), self.time_s())
-
-    def gripper_state(self) -> GripperState:
-        return GripperState(0.08, 0.0, self.time_s())
-
-    def tactile(self) -> TactileFrame:
-        return TactileFrame(np.zeros(16), self.time_s())
-
-    def wrist_wrench(self) -> Wrench:
-        return Wrench(np.zeros(3), np.zeros(3), self.time_s())
-
-    def safe_stop(self) -> None:
-        self.calls.append(("safe_stop", None))
-
-    def close(self) -> None:
-        self.calls.append(("close", None))
 
 
 class Scripted(Skill):
@@ -103,7 +56,7 @@ class Scripted(Skill):
 def registry() -> Registry:
     """Built-ins, installed plugins, the scripted skill and the scripted backend."""
     reg = Registry()
-    nodes.register_builtins(reg)
+    register_builtins(reg)
     reg.register_backend("none", NullBackend)
     load_plugins(reg)
     reg.register(Scripted.node_type(origin="tests"))
@@ -130,7 +83,7 @@ def run_cli(*args: str, cwd: Path | None = None, timeout: float = 60) -> subproc
     """Run `wiring-bt ARGS` in a fresh interpreter, as a user would."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     return subprocess.run(
-        [sys.executable, "-m", "wiring_bt.cli", *args],
+        [sys.executable, "-m", "wiring_bt", *args],
         cwd=cwd or REPO,
         capture_output=True,
         text=True,

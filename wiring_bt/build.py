@@ -14,9 +14,10 @@ from typing import Any
 
 import py_trees
 
+from .builtins import default_registry
 from .context import RunContext
 from .errors import Location
-from .registry import Registry, default_registry
+from .registry import Registry
 from .spec import NodeSpec, TreeSpec
 
 

@@ -15,8 +15,9 @@ from pathlib import Path
 
 from . import __version__, signals
 from .build import build_tree
+from .builtins import default_registry
 from .errors import TreeError, UserError
-from .registry import NodeType, Param, default_registry
+from .registry import NodeType, Param
 from .runner import EXIT_USAGE, RunOptions, run_tree
 from .schema import tree_schema
 from .spec import display_path, load_tree
@@ -332,7 +333,5 @@ _COMMANDS = {
 }
 
 
-if __name__ == "__main__":  # python -m wiring_bt.cli: as the installed command (signals first)
-    from wiring_bt.entry import main as _entry_main
-
-    sys.exit(_entry_main())
+if __name__ == "__main__":  # the installed command is wiring_bt.entry (stop signals caught first)
+    sys.exit(main())

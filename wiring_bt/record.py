@@ -97,7 +97,8 @@ def default_run_dir(tree_name: str, seed: int, base: Path = Path("logs")) -> Pat
 class EventLog:
     """Structured events of one run: JSON lines to a file, readable lines to a console.
 
-    Also keeps the ``node.failure`` events as the summary's ``failures``.
+    Also keeps the ``node.failure`` events as the summary's ``failures`` and tabulates
+    ``for_each`` outcomes for the summary (``connections``).
     """
 
     def __init__(self, path: Path, clock: Clock, console: TextIO | None = None):
@@ -105,6 +106,8 @@ class EventLog:
         self.console = console
         self.failures: list[dict[str, Any]] = []
         self.failures_total = 0
+        self.tables: dict[str, list[dict[str, Any]]] = {}  # summary tables (connections, ...)
+        self._tries: dict[str, dict[str, int]] = {}  # for_each path -> retry path -> its tries
         self._wall0 = time.perf_counter()
         self._file = path.open("w", encoding="utf-8", buffering=1)  # a reused --out starts afresh
         self._log = structlog.wrap_logger(
@@ -145,9 +148,29 @@ class EventLog:
                     "sim_time_s": round(self.clock.now_s, 6),
                 }
             )
+        elif event in ("for_each.item", "retry.attempt_failed", "for_each.outcome"):
+            self._tabulate(event, fields)
         elif event == "node.absorbed":  # an inverter made these failures a success: none of the run's
             self._withdraw(f"{fields.get('node_path')}/", round(self.clock.now_s, 6))
         getattr(self._log, level if level in ("debug", "info", "warning", "error") else "info")(event, **fields)
+
+    def _tabulate(self, event: str, fields: Mapping[str, Any]) -> None:
+        """Per-item tables of ``for_each`` nodes with a ``report`` (``connections``): one
+        row per item, its fields, status, failure reason and the tries it took (1 + the
+        failed tries of the retries below it, the most of any)."""
+        path = fields.get("node_path") or ""
+        if event == "for_each.item":
+            self._tries[path] = {}
+        elif event == "retry.attempt_failed":
+            for loop, tries in self._tries.items():
+                if path.startswith(f"{loop}/"):
+                    tries[path] = int(fields.get("attempt", 0)) + 1
+        elif fields.get("report"):
+            item = fields.get("item")
+            row = dict(item) if isinstance(item, Mapping) else {"item": item}
+            tries = max(self._tries.get(path, {}).values(), default=1) if fields.get("tried") else 0
+            row.update(status=fields.get("status"), attempts=tries, failure_reason=fields.get("reason"))
+            self.tables.setdefault(str(fields["report"]), []).append(row)
 
     def _withdraw(self, below: str, now_s: float) -> None:
         """Drop this tick's failures of nodes under ``below`` (they sit at the list's end)."""

@@ -322,21 +322,3 @@ def load_plugins(registry: Registry) -> None:
     for ep in _entry_points("wiring_bt.backends"):
         if ep.name not in registry.backend_names():
             registry.register_backend_plugin(ep)
-
-
-_default: Registry | None = None
-
-
-def default_registry() -> Registry:
-    """The registry with the built-in node types and all installed plugins (cached)."""
-    global _default
-    if _default is None:
-        from . import nodes
-        from .backend import NullBackend
-
-        registry = Registry()
-        nodes.register_builtins(registry)
-        registry.register_backend("none", NullBackend)
-        load_plugins(registry)
-        _default = registry
-    return _default

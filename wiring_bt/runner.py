@@ -27,12 +27,13 @@ from . import __version__
 from .backend import Backend, BackendConfig
 from .blackboard import Blackboard
 from .build import WiringTree, build_tree
+from .builtins import default_registry
 from .context import TIME_EPS_S, Clock, RunContext
 from .errors import NodeError, UserError
 from .faults import FaultPlan, Scope, parse_plan
-from .nodes import failure_reason_of
+from .leaf import failure_reason_of
 from .record import RunRecord, default_run_dir
-from .registry import Registry, default_registry
+from .registry import Registry
 from .signals import StopRequest, catch
 from .spec import TreeSpec, display_path, load_tree
 from .viz import dot_tree, have_graphviz, render_graphviz, text_tree
@@ -239,7 +240,7 @@ class Runner:
             "started_utc": started_utc,
             "wiring_bt_version": __version__,
         }
-        summary.update(context.resources.get("summary", {}))
+        summary.update(events.tables)
         for fault in prepared.plan.faults:
             if not self._fault_acts.get(str(fault)) and status != "ERROR":
                 # Accepted, but its wire, terminal or try never came: say so, never pretend.

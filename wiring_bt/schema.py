@@ -7,7 +7,8 @@ from __future__ import annotations
 from typing import Any
 
 from .blackboard import _WHOLE_REF
-from .registry import NodeType, Param, Registry, default_registry
+from .builtins import default_registry
+from .registry import NodeType, Param, Registry
 from .spec import BACKEND_KEYS, FORMAT_VERSION
 
 _JSON_TYPES = {

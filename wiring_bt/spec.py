@@ -14,8 +14,9 @@ from pathlib import Path
 from typing import Any
 
 from .blackboard import KEY_RE, references
+from .builtins import default_registry
 from .errors import Location, Problem, TreeError, did_you_mean
-from .registry import UNSET, NodeType, Registry, default_registry
+from .registry import UNSET, NodeType, Registry
 from .yamlloc import LocDict, LocList, load_yaml, plain
 
 FORMAT_VERSION = 1

@@ -288,9 +288,9 @@ def generate_episode(
         ValueError: episode outside [0, 1000) (its scene seed would collide with another seed's).
     """
     from wiring_bt.backend import BackendConfig
+    from wiring_bt.builtins import default_registry
     from wiring_bt.faults import Scope, parse_plan
     from wiring_bt.motion.kinematics import Unreachable
-    from wiring_bt.registry import default_registry
 
     if not 0 <= episode < SCENE_SEED_STRIDE:
         raise ValueError(f"episode must be in [0, {SCENE_SEED_STRIDE}), got {episode}")

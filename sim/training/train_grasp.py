@@ -34,7 +34,7 @@ WEIGHT_DECAY = 5e-3
 
 
 def _collect(job: tuple[int, str | None]) -> GraspSample:
-    from wiring_bt.registry import default_registry
+    from wiring_bt.builtins import default_registry
 
     seed, kind = job
     return collect_grasp(default_registry().backend("pybullet"), seed, kind)

@@ -20,6 +20,7 @@ import numpy as np
 
 from wiring_bt.backend import Backend
 
+from .handle import MotionHandle
 from .kinematics import Kinematics
 from .servo import CartesianServo
 from .trajectory import JointTrajectory, Limits, plan_joint, plan_linear, plan_stop
@@ -27,38 +28,6 @@ from .trajectory import JointTrajectory, Limits, plan_joint, plan_linear, plan_s
 __all__ = ["MotionExecutor", "MotionHandle"]
 
 _END_GRACE_S = 1e-9
-
-
-class MotionHandle:
-    """One requested motion, as its requester follows it.
-
-    Attributes:
-        duration_s: planned length of the motion, s.
-        target_q: (n,) joint positions where it ends, rad.
-    """
-
-    __slots__ = ("_cancelled", "_done", "duration_s", "target_q")
-
-    def __init__(self, duration_s: float, target_q: np.ndarray, done: bool = False):
-        self.duration_s = float(duration_s)
-        self.target_q = np.array(target_q, dtype=float)
-        self.target_q.setflags(write=False)
-        self._done = done
-        self._cancelled = False
-
-    @property
-    def done(self) -> bool:
-        """The final setpoint of the motion has been commanded."""
-        return self._done
-
-    @property
-    def cancelled(self) -> bool:
-        """The motion was replaced (by stop() or another move) before it was done."""
-        return self._cancelled
-
-    def __repr__(self) -> str:
-        state = "done" if self._done else "cancelled" if self._cancelled else "active"
-        return f"MotionHandle({state}, duration_s={self.duration_s:.3f})"
 
 
 class MotionExecutor:
@@ -109,7 +78,9 @@ class MotionExecutor:
         """
         self._cancel()
         self._trajectory = None
-        self._servo = CartesianServo(self, frame, max_step_m, max_step_rad)
+        self._servo = CartesianServo(
+            self.kinematics, self.limits, self.period_s, self.commanded_q, self.stop, frame, max_step_m, max_step_rad
+        )
         return self._servo
 
     @property
@@ -121,6 +92,14 @@ class MotionExecutor:
     def commanded_qd(self) -> np.ndarray:
         """(n,) the latest commanded joint velocities, rad/s."""
         return self._commanded()[1].copy()
+
+    def frame_pose(self, q: np.ndarray | None = None, frame: str = "tcp") -> np.ndarray:
+        """(4, 4) the world pose of ``frame`` at joints ``q`` (default: the commanded ones).
+
+        Raises:
+            ValueError: unknown frame, wrong shape of ``q``.
+        """
+        return self.kinematics.frame_pose(self._commanded()[0] if q is None else np.asarray(q, dtype=float), frame)
 
     def move_joints(self, q_goal: np.ndarray, speed: float = 1.0) -> MotionHandle:
         """Jerk-limited joint move to q_goal, ending at rest.

@@ -15,17 +15,16 @@ runner's brake) the arm comes to a jerk-limited stop.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 import ruckig
 
-from .kinematics import Unreachable
-
-if TYPE_CHECKING:
-    from .executor import MotionExecutor, MotionHandle
+from .handle import MotionHandle
+from .kinematics import Kinematics, Unreachable
+from .trajectory import Limits
 
 __all__ = ["CartesianServo", "ServoRefused", "ServoStep"]
 
@@ -67,21 +66,35 @@ class CartesianServo:
     """Made by :meth:`MotionExecutor.servo`; see the module docstring.
 
     Args:
-        executor: the motion executor that streams it.
+        kinematics: the arm's kinematics.
+        limits: the joint limits every setpoint keeps.
+        period_s: the control period (one :meth:`step` per period).
+        start_q: (n,) the commanded joints it starts from, rad.
+        stop: brings the arm to a controlled stop (the executor's).
         frame: the frame that tracks the target (``tcp`` by default).
         max_step_m: the largest move of the target between two calls, m.
         max_step_rad: the largest turn of the target between two calls, rad.
     """
 
-    def __init__(self, executor: MotionExecutor, frame: str, max_step_m: float, max_step_rad: float):
+    def __init__(
+        self,
+        kinematics: Kinematics,
+        limits: Limits,
+        period_s: float,
+        start_q: np.ndarray,
+        stop: Callable[[], MotionHandle],
+        frame: str = "tcp",
+        max_step_m: float = 0.002,
+        max_step_rad: float = 0.02,
+    ):
         if not (max_step_m > 0 and max_step_rad > 0):
             raise ValueError(f"servo steps must be positive, got {max_step_m} m, {max_step_rad} rad")
-        self._executor = executor
+        self.kinematics, self.limits, self.period_s = kinematics, limits, float(period_s)
+        self._stop = stop
         self.frame = frame
         self.max_step_m = float(max_step_m)
         self.max_step_rad = float(max_step_rad)
-        kinematics = executor.kinematics
-        q = executor.commanded_q
+        q = np.array(start_q, dtype=float)
         self._target = kinematics.frame_pose(q, frame)
         self._goal_q = q
         self._tick_goal_q = q  # the goal when the last tick was commanded
@@ -90,8 +103,7 @@ class CartesianServo:
         self.active = True
         self.gain_per_s = GAIN_PER_S
         self.last: ServoStep | None = None
-        limits = executor.limits
-        self._otg = ruckig.Ruckig(limits.dof, executor.period_s)
+        self._otg = ruckig.Ruckig(limits.dof, self.period_s)
         self._input = ruckig.InputParameter(limits.dof)
         self._input.max_velocity = limits.velocity.tolist()
         self._input.max_acceleration = limits.acceleration.tolist()
@@ -128,7 +140,7 @@ class CartesianServo:
                 f"a step of {1000 * moved_m:.1f} mm, {np.degrees(turned_rad):.1f}° is more than the servo's "
                 f"{1000 * self.max_step_m:.1f} mm, {np.degrees(self.max_step_rad):.1f}° per call"
             )
-        kinematics = self._executor.kinematics
+        kinematics = self.kinematics
         try:
             goal_q = kinematics.ik(
                 target,
@@ -143,7 +155,7 @@ class CartesianServo:
             raise ServoRefused(f"no joint solution near the current one: {exc.reason}") from exc
         except ValueError as exc:
             raise ServoRefused(str(exc)) from exc
-        period, limits = self._executor.period_s, self._executor.limits
+        period, limits = self.period_s, self.limits
         rate = (goal_q - self._tick_goal_q) / period
         worst = int(np.argmax(np.abs(rate) / limits.velocity))
         if abs(rate[worst]) > limits.velocity[worst]:
@@ -182,10 +194,17 @@ class CartesianServo:
         else:
             raise ValueError(f"nudge frame is 'target' or 'world', got {frame!r}")
 
+    def settled(self, position_tol_m: float = 1e-4, velocity_tol_rad_s: float = 1e-3) -> bool:
+        """The commanded frame is on the target and the joints (almost) at rest."""
+        last = self.last
+        return (
+            last is not None and last.error_m <= position_tol_m and float(np.max(np.abs(last.qd))) <= velocity_tol_rad_s
+        )
+
     def stop(self) -> MotionHandle:
         """Bring the arm to a jerk-limited stop and close the servo."""
         self.active = False
-        return self._executor.stop()
+        return self._stop()
 
     # -- the executor's side ---------------------------------------------------------------
     def step(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> ServoStep:
@@ -193,11 +212,11 @@ class CartesianServo:
         inputs = self._input
         inputs.current_position, inputs.current_velocity = q.tolist(), qd.tolist()
         inputs.current_acceleration = qdd.tolist()
-        limit = self._executor.limits.velocity
+        limit = self.limits.velocity
         feed_forward = self._goal_rate if self._fresh else np.zeros(len(q))
         # The setpoint after this tick should be the goal: the feed-forward covers this
         # tick's move of the goal, the gain closes what was left from before it.
-        behind = self._goal_q - feed_forward * self._executor.period_s - q
+        behind = self._goal_q - feed_forward * self.period_s - q
         wanted = np.clip(feed_forward + self.gain_per_s * behind, -limit, limit)
         inputs.target_acceleration = [0.0] * len(q)
         if self._update(wanted) is None:  # pragma: no cover - Ruckig reaches any velocity within the limits
@@ -206,7 +225,7 @@ class CartesianServo:
         new = (np.array(out.new_position), np.array(out.new_velocity), np.array(out.new_acceleration))
         self._fresh = False
         self._tick_goal_q = self._goal_q
-        pose = self._executor.kinematics.frame_pose(new[0], self.frame)
+        pose = self.kinematics.frame_pose(new[0], self.frame)
         error_m = float(np.linalg.norm(pose[:3, 3] - self._target[:3, 3]))
         error_rad = float(np.linalg.norm(pin.log3(pose[:3, :3].T @ self._target[:3, :3])))
         self.last = ServoStep(new[0], new[1], new[2], error_m, error_rad)

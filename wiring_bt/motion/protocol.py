@@ -1,0 +1,55 @@
+"""What skills may use of the motion layer (DESIGN §5): :class:`Motion`.
+
+Skills see the motion layer through this protocol and nothing else (the executor's
+kinematics and trajectories are its own): plan a motion and follow its handle, open a
+streaming servo, read the commanded state and poses. :class:`MotionExecutor` implements it;
+a test may hand a skill any object that does.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from .handle import MotionHandle
+from .servo import CartesianServo
+
+__all__ = ["Motion"]
+
+
+@runtime_checkable
+class Motion(Protocol):
+    """The motion layer as a skill sees it. Poses are (4, 4) world transforms; joints rad."""
+
+    period_s: float
+
+    @property
+    def busy(self) -> bool:
+        """A motion or a servo is being streamed."""
+
+    @property
+    def commanded_q(self) -> np.ndarray:
+        """(n,) the latest commanded joint positions."""
+
+    @property
+    def commanded_qd(self) -> np.ndarray:
+        """(n,) the latest commanded joint velocities, rad/s."""
+
+    def frame_pose(self, q: np.ndarray | None = None, frame: str = "tcp") -> np.ndarray:
+        """The pose of ``frame`` at joints ``q`` (default: the commanded joints)."""
+
+    def move_joints(self, q_goal: np.ndarray, speed: float = 1.0) -> MotionHandle:
+        """Jerk-limited joint move (raises Unreachable before anything moves)."""
+
+    def move_to_pose(self, target: np.ndarray, frame: str = "tcp", speed: float = 1.0) -> MotionHandle:
+        """Joint move that puts ``frame`` at ``target``."""
+
+    def move_linear(self, target: np.ndarray, frame: str = "tcp", speed_m_s: float = 0.05) -> MotionHandle:
+        """Straight-line move of ``frame`` to ``target``."""
+
+    def servo(self, frame: str = "tcp", max_step_m: float = 0.002, max_step_rad: float = 0.02) -> CartesianServo:
+        """A streaming Cartesian servo, replacing any active motion."""
+
+    def stop(self) -> MotionHandle:
+        """Brake to rest, jerk-limited."""
