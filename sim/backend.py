@@ -41,6 +41,7 @@ from .grasp import Grasp, apply_snag, held_link, set_pad_friction
 from .poses import link_com_pose, matrix
 from .scene import Draw, Scene, build_scene, load_scene_file, rot_x, transform
 from .tactile import PadContact, TactileSensor, TactileSpec, line_contacts
+from .terminal import Clamp, ClampSpec
 from .truth import grasp_and_ferrule, true_grasp_pose, wire_ends
 from .wire import Wire
 
@@ -84,6 +85,14 @@ class PyBulletBackend:
         self.scene_name = str(self.scene_config.get("kind", self.scene_config["name"]))
         physics = self.scene_config.get("physics", {})
         self.time_step_s = float(physics.get("time_step", 1 / 300))
+        self.free_time_step_s = self.time_step_s
+        # Near a terminal mouth the contacts need a finer step: at 1/300 s (50 iterations) a
+        # ferrule pushed at 5 mm/s sank 3 mm into the cavity's back wall at 4.5 N, at 1/1000 s
+        # 0.25 mm, at 1/2000 s 0.06 mm (measured; 200 iterations at 1/300 s gave 0.57 mm but
+        # change the wire's bending stiffness, which is tuned with the iteration count).
+        self.contact_time_step_s = float(physics.get("contact_time_step", 0.001))
+        self.contact_zone_m = float(physics.get("contact_zone", 0.015))
+        self._in_contact_zone = False
         self.solver_iterations = int(physics.get("solver_iterations", 50))
         if config.gui and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
             raise UserError("--gui needs a display: DISPLAY is not set (run headless without --gui)")
@@ -95,6 +104,8 @@ class PyBulletBackend:
         self.period_s = 0.01  # the runner's period, learnt from step()
         self._started = False
         self.effects = FaultEffects(FaultPlan(), np.random.default_rng([config.seed, 0xFA17]))  # until start()
+        self.clamps: dict[str, Clamp] = {}
+        self._clamp_events: list[tuple[str, dict[str, Any]]] = []
         self._kinematics: Any = None  # Pinocchio, for a bad grasp's approach error (made when needed)
         self.scene: Scene | None = None
 
@@ -164,6 +175,13 @@ class PyBulletBackend:
         self._awake: set[str] = set()
         self._next_wake_check = 0.0
         self._cameras = self._make_cameras()
+        rail = self.scene_config.get("din_rail", {})
+        clamp = ClampSpec(**{k: float(v) for k, v in rail.get("clamp", {}).items()})
+        self.clamps = {
+            name: Clamp(name, terminal.true, terminal.body, float(rail["hole_size"]), clamp)
+            for name, terminal in scene.terminals.items()
+        }
+        self._clamp_events: list[tuple[str, dict[str, Any]]] = []
         # Let the world settle (wires onto the rack), then put every wire to sleep.
         for _ in range(int(0.3 / self.time_step_s)):
             p.stepSimulation(physicsClientId=c)
@@ -189,6 +207,7 @@ class PyBulletBackend:
             raise BackendError("pybullet backend: step() before start()")
         self.period_s = period_s
         c = self.client
+        self._choose_time_step()
         substeps = max(1, round(period_s / self.time_step_s))
         start, goal = self._arm_previous, self._arm_target
         for k in range(substeps):
@@ -201,6 +220,10 @@ class PyBulletBackend:
             self._time_s += self.time_step_s
         self._arm_previous = goal.copy()
         self._update_grasp()
+        if self.scene is not None and self.clamps:
+            wires = {name: slot.wire for name, slot in self.scene.wires.items()}
+            for clamp in self.clamps.values():
+                self._clamp_events.extend(clamp.update(c, wires))
         for name in self._awake:
             self._wire(name).update_plasticity()
         if self.scene is not None and self.scene.rope is not None:
@@ -211,6 +234,20 @@ class PyBulletBackend:
 
     def time_s(self) -> float:
         return self._time_s
+
+    def _choose_time_step(self) -> None:
+        """The fine step while a held wire's ferrule is near a terminal mouth (within the
+        contact zone; left at twice it), the scene's step elsewhere."""
+        if not self.clamps or self.scene is None or self.contact_time_step_s >= self.free_time_step_s:
+            return
+        near = False
+        if self._grasp is not None:
+            tip = self._wire(self._grasp.wire).tip_position()
+            reach = self.contact_zone_m * (2.0 if self._in_contact_zone else 1.0)
+            near = any(np.linalg.norm(tip - clamp.hole[:3, 3]) < reach for clamp in self.clamps.values())
+        if near != self._in_contact_zone:
+            self._in_contact_zone = near
+            self.set_time_step(self.contact_time_step_s if near else self.free_time_step_s)
 
     def set_time_step(self, time_step_s: float) -> None:
         """Change the physics step (e.g. finer while in contact); the tick stays the runner's."""
@@ -583,7 +620,8 @@ class PyBulletBackend:
         self.effects.scope = scope
 
     def take_events(self) -> list[tuple[str, dict[str, Any]]]:
-        return self.effects.take_events()
+        events, self._clamp_events = self._clamp_events, []
+        return self.effects.take_events() + events
 
     def _with_approach_error(self, q: np.ndarray) -> np.ndarray:
         """The joint target with a bad grasp's approach error on it, if one is on."""

@@ -56,6 +56,7 @@ _SCHEMA: dict[str, Any] = {
         "axis_deg": _NUM,
         "row_deg": _NUM,
         "uncertainty": {"mm": _NUM, "deg": _NUM},
+        "clamp": {"depth_m": _NUM, "hold_n": _NUM},
     },
     "rope": {
         "start": ("vector", 3),
@@ -77,7 +78,7 @@ _SCHEMA: dict[str, Any] = {
         },
     ),
     "inspection": {"tcp": ("vector", 3)},
-    "physics": {"time_step": _NUM, "solver_iterations": _INT},
+    "physics": {"time_step": _NUM, "solver_iterations": _INT, "contact_time_step": _NUM, "contact_zone": _NUM},
 }
 _REQUIRED = {
     "switchgear": ("name", "robot", "table", "rack", "wires", "din_rail", "cameras"),

@@ -36,6 +36,9 @@ din_rail:
   hole_size: 0.005
   hole_depth: 0.012
   uncertainty: {mm: 1.0, deg: 1.0}   # true poses lie within this of the nominal ones
+  # Push-in spring clamps (sim/terminal.py): a ferrule whose tip is past depth_m, inside the
+  # hole, is held up to hold_n (real push-in terminals hold tens of newtons).
+  clamp: {depth_m: 0.009, hold_n: 30.0}
 cameras:
   hand: {width: 320, height: 240, fov_y: 58.0}
   side:
@@ -51,3 +54,7 @@ inspection:
 physics:
   time_step: 0.0033333333  # 3 sub-steps per 10 ms tick; the wire's stiffness is tuned for it
   solver_iterations: 50   # with the wire's kp, sets its bending stiffness (sim/wire.py)
+  # While a held ferrule is within contact_zone of a terminal mouth: a finer step, so that
+  # the cavity's walls stop it (at 1/300 s it sank 3 mm into the back wall; sim/backend.py).
+  contact_time_step: 0.001
+  contact_zone: 0.015

@@ -1,0 +1,204 @@
+"""Push-in spring clamps of the terminal blocks: a ferrule pushed into its cavity past the
+clamp line is held, up to the clamp's hold force; nothing else is.
+
+The cavity itself is geometry (:func:`sim.scene._terminal_block`: four walls and a back
+around a square hole): the ferrule and the wire collide with it. The clamp is a geometric
+test and a force-limited hold. Each tick, a ferrule at rest whose tip lies deeper than
+the clamp line with its inserted length inside the hole's cross-section (the walls'
+clearance) is held by one fixed constraint between the block and the ferrule, made where
+the ferrule is (nothing moves when it engages) and capped at ``hold_n``. Pulled harder than that, the
+ferrule slides in the clamp (the hold is re-anchored where it slid to, so it resists
+motion, never drags the ferrule back); once its tip is back above the line it is let go.
+
+Corner cuts: a real push-in clamp presses on the ferrule all the way in, and a pushed
+ferrule passes it against some newtons of spring friction; here the clamp closes only on a
+ferrule that has come to rest past the line (a PyBullet constraint is two-sided: closed on
+a moving ferrule it would hold it back from the bottom as hard as from being pulled out),
+and a ferrule being pushed in meets the walls' friction alone.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+from .poses import link_com_pose, position_quaternion
+
+__all__ = ["Clamp", "ClampSpec", "FerruleInHole", "ferrule_in_hole"]
+
+SLIP_REANCHOR_M = 0.0002  # a held ferrule dragged this far has slid: the hold moves with it
+AT_REST_M_S = 0.002  # the clamp closes on a ferrule moving slower than this along the hole
+NEAR_M = 0.03  # ferrules whose tip is farther than this from a mouth are not looked at
+
+
+@dataclass(frozen=True)
+class ClampSpec:
+    """A terminal's clamp, from the scene file's ``din_rail.clamp``.
+
+    Attributes:
+        depth_m: the clamp line, from the mouth along the hole axis.
+        hold_n: the pull-out force it holds (push-in clamps hold tens of newtons).
+    """
+
+    depth_m: float = 0.009
+    hold_n: float = 30.0
+
+
+@dataclass(frozen=True)
+class FerruleInHole:
+    """Where a ferrule lies relative to a hole (hole frame: x into the block from the mouth).
+
+    Attributes:
+        depth_m: how deep its tip is past the mouth (negative: still before it).
+        lateral_m: the largest distance of its axis from the hole's, over its inserted length.
+        inside: the inserted length lies within the cross-section (clear of the walls).
+    """
+
+    depth_m: float
+    lateral_m: float
+    inside: bool
+
+
+def ferrule_in_hole(
+    hole: np.ndarray, ferrule: np.ndarray, length_m: float, radius_m: float, hole_size_m: float
+) -> FerruleInHole:
+    """The ferrule (world pose of its root end, x out of the tip) against the hole (world
+    pose of the mouth, x into the block). ``inside``: every point of its axis past the
+    mouth lies within half the hole less the ferrule's radius (+ 0.2 mm of contact give)."""
+    to_hole = np.linalg.inv(hole)
+    root = (to_hole @ np.append(ferrule[:3, 3], 1.0))[:3]
+    tip = (to_hole @ np.append(ferrule[:3, 3] + ferrule[:3, 0] * length_m, 1.0))[:3]
+    depth = float(tip[0])
+    if depth <= 0.0:
+        return FerruleInHole(depth, float(np.linalg.norm(tip[1:])), False)
+    # The inserted part: from where the axis crosses the mouth (or the root, if inside) to the tip.
+    start = root if root[0] >= 0.0 else root + (tip - root) * (-root[0] / (tip[0] - root[0]))
+    lateral = float(max(np.abs(start[1:]).max(), np.abs(tip[1:]).max()))
+    return FerruleInHole(depth, lateral, lateral <= hole_size_m / 2 - radius_m + 0.0002)
+
+
+@dataclass
+class Clamp:
+    """One terminal's clamp in one world. ``wire``: the wire it holds, if any."""
+
+    terminal: str
+    hole: np.ndarray  # the true mouth pose
+    body: int  # the terminal block
+    hole_size_m: float
+    spec: ClampSpec
+    wire: str | None = None
+    depth_m: float = 0.0  # of the held ferrule's tip
+    _constraint: int | None = None
+    _anchor: np.ndarray | None = None  # the held ferrule's COM in the block frame
+
+    def update(self, client: int, wires: dict[str, object]) -> list[tuple[str, dict]]:
+        """One tick: engage, slide or release. Returns events (``clamp.engaged``, ...)."""
+        events: list[tuple[str, dict]] = []
+        if self.wire is not None:
+            wire = wires[self.wire]
+            where = self._where(wire)
+            self.depth_m = where.depth_m
+            if where.depth_m < self.spec.depth_m:
+                self._release(client)
+                events.append(("clamp.released", {"terminal": self.terminal, "wire": self.wire_name(wire)}))
+            else:
+                self._follow(client, wire)
+            return events
+        for name, wire in wires.items():
+            tip = wire.tip_position()  # type: ignore[attr-defined]
+            if np.linalg.norm(tip - self.hole[:3, 3]) > NEAR_M + wire.spec.ferrule_length_m:  # type: ignore[attr-defined]
+                continue
+            where = self._where(wire)
+            if where.depth_m >= self.spec.depth_m and where.inside and self._at_rest(client, wire):
+                self._engage(client, name, wire)
+                self.depth_m = where.depth_m
+                depth_mm = round(1000 * where.depth_m, 2)
+                events.append(("clamp.engaged", {"terminal": self.terminal, "wire": name, "depth_mm": depth_mm}))
+                break
+        return events
+
+    def _at_rest(self, client: int, wire: object) -> bool:
+        state = p.getLinkState(
+            wire.body,  # type: ignore[attr-defined]
+            wire.ferrule_link,  # type: ignore[attr-defined]
+            computeLinkVelocity=1,
+            physicsClientId=client,
+        )
+        return abs(float(np.dot(state[6], self.hole[:3, 0]))) < AT_REST_M_S
+
+    @staticmethod
+    def wire_name(wire: object) -> str:
+        return str(wire.spec.name)  # type: ignore[attr-defined]
+
+    def _where(self, wire: object) -> FerruleInHole:
+        spec = wire.spec  # type: ignore[attr-defined]
+        return ferrule_in_hole(
+            self.hole,
+            wire.ferrule_pose(),
+            spec.ferrule_length_m,
+            spec.ferrule_diameter_m / 2,
+            self.hole_size_m,  # type: ignore[attr-defined]
+        )
+
+    def _ferrule_in_block(self, client: int, wire: object) -> np.ndarray:
+        block = np.eye(4)
+        position, orientation = p.getBasePositionAndOrientation(self.body, physicsClientId=client)
+        block[:3, :3] = np.array(p.getMatrixFromQuaternion(orientation)).reshape(3, 3)
+        block[:3, 3] = position
+        com = link_com_pose(client, wire.body, wire.ferrule_link)  # type: ignore[attr-defined]
+        return np.linalg.inv(block) @ com
+
+    def _engage(self, client: int, name: str, wire: object) -> None:
+        # Made where the ferrule is: the constraint adds no motion, only a hold up to hold_n.
+        anchor = self._ferrule_in_block(client, wire)
+        position, quaternion = position_quaternion(anchor)
+        self._constraint = p.createConstraint(
+            self.body,
+            -1,
+            wire.body,  # type: ignore[attr-defined]
+            wire.ferrule_link,  # type: ignore[attr-defined]
+            p.JOINT_FIXED,
+            [0, 0, 0],
+            parentFramePosition=position,
+            childFramePosition=[0, 0, 0],
+            parentFrameOrientation=quaternion,
+            physicsClientId=client,
+        )
+        p.changeConstraint(self._constraint, maxForce=self.spec.hold_n, physicsClientId=client)
+        self.wire, self._anchor = name, anchor
+
+    def _follow(self, client: int, wire: object) -> None:
+        """Re-anchor a ferrule that slid (pulled past hold_n): the hold resists, never drags back."""
+        now = self._ferrule_in_block(client, wire)
+        assert self._anchor is not None
+        if np.linalg.norm(now[:3, 3] - self._anchor[:3, 3]) > SLIP_REANCHOR_M:
+            self._remake(client, *position_quaternion(now))
+            self._anchor = now
+
+    def _remake(self, client: int, position: list[float], quaternion: list[float]) -> None:
+        # The hold's frame on the block moves: a new constraint there (changeConstraint sets
+        # only the child's pivot and frame, here the ferrule's own COM).
+        assert self._constraint is not None and self.wire is not None
+        info = p.getConstraintInfo(self._constraint, physicsClientId=client)
+        child_body, child_link = info[2], info[3]
+        p.removeConstraint(self._constraint, physicsClientId=client)
+        self._constraint = p.createConstraint(
+            self.body,
+            -1,
+            child_body,
+            child_link,
+            p.JOINT_FIXED,
+            [0, 0, 0],
+            parentFramePosition=position,
+            childFramePosition=[0, 0, 0],
+            parentFrameOrientation=quaternion,
+            physicsClientId=client,
+        )
+        p.changeConstraint(self._constraint, maxForce=self.spec.hold_n, physicsClientId=client)
+
+    def _release(self, client: int) -> None:
+        if self._constraint is not None:
+            p.removeConstraint(self._constraint, physicsClientId=client)
+        self._constraint, self._anchor, self.wire = None, None, None

@@ -1,0 +1,126 @@
+"""Terminal blocks as geometry (issue 10, item 1): a ferrule pushed into the cavity meets its
+walls; the push-in clamp holds it only once it lies inside past the clamp line, and then up
+to its hold force; a ferrule short of the line is not held."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from sim.harness import World
+from sim.terminal import ferrule_in_hole
+from tests.test_grasp import _before_the_hole, _held_in_pad, _stream
+
+
+def _hole(depth_m: float = 0.0) -> np.ndarray:
+    hole = np.eye(4)
+    hole[:3, 3] = [0.1, 0.2, 0.3]
+    return hole
+
+
+def _ferrule(tip_depth_m: float, lateral_m: float = 0.0, tilt_deg: float = 0.0) -> np.ndarray:
+    """A ferrule 18 mm long whose tip is ``tip_depth_m`` into the hole of :func:`_hole`."""
+    pose = np.eye(4)
+    a = math.radians(tilt_deg)
+    pose[:3, :3] = [[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]]
+    tip = np.array([0.1 + tip_depth_m, 0.2 + lateral_m, 0.3])
+    pose[:3, 3] = tip - pose[:3, 0] * 0.018
+    return pose
+
+
+def test_ferrule_in_hole_measures_depth_and_clearance() -> None:
+    centred = ferrule_in_hole(_hole(), _ferrule(0.010), 0.018, 0.0013, 0.005)
+    assert centred.depth_m == pytest.approx(0.010) and centred.lateral_m == pytest.approx(0.0, abs=1e-12)
+    assert centred.inside
+    # 1.2 mm of clearance each side for a 2.6 mm ferrule in a 5 mm hole (+0.2 mm of give).
+    assert ferrule_in_hole(_hole(), _ferrule(0.010, lateral_m=0.0013), 0.018, 0.0013, 0.005).inside
+    assert not ferrule_in_hole(_hole(), _ferrule(0.010, lateral_m=0.0015), 0.018, 0.0013, 0.005).inside
+    # Tilted 10°: the axis crosses the mouth 1.8 mm off centre when the tip is 10 mm in.
+    tilted = ferrule_in_hole(_hole(), _ferrule(0.010, tilt_deg=10.0), 0.018, 0.0013, 0.005)
+    assert tilted.lateral_m == pytest.approx(0.010 * math.tan(math.radians(10.0)), rel=1e-6)
+    assert not tilted.inside
+    before = ferrule_in_hole(_hole(), _ferrule(-0.002), 0.018, 0.0013, 0.005)
+    assert before.depth_m == pytest.approx(-0.002) and not before.inside
+
+
+def _push(world: World, terminal: str, depth_m: float, speed_m_s: float = 0.01) -> np.ndarray:
+    """Carry the held wire to 10 mm before the hole's true mouth, on its axis, then stream a
+    push along the axis until the tip would be ``depth_m`` in; the last TCP target."""
+    target = _before_the_hole(world, terminal, 30.0, np.zeros(3))
+    world.move_to(target)
+    world.wait(0.3)
+    axis = world.backend.scene.terminals[terminal].true[:3, 0]
+    ticks = round((0.010 + depth_m) / (speed_m_s * world.period_s))
+    moves = []
+    for k in range(1, ticks + 1):
+        step = target.copy()
+        step[:3, 3] += axis * speed_m_s * world.period_s * k
+        moves.append(step)
+    _stream(world, moves)
+    world.wait(0.3)
+    return moves[-1]
+
+
+def _pull(world: World, terminal: str, start: np.ndarray, back_m: float, speed_m_s: float = 0.002) -> None:
+    axis = world.backend.scene.terminals[terminal].true[:3, 0]
+    moves = []
+    for k in range(1, round(back_m / (speed_m_s * world.period_s)) + 1):
+        step = start.copy()
+        step[:3, 3] -= axis * speed_m_s * world.period_s * k
+        moves.append(step)
+    _stream(world, moves)
+
+
+def _where(world: World, wire: str, terminal: str):
+    spec = world.wire(wire).spec
+    hole = world.backend.scene.terminals[terminal].true
+    return ferrule_in_hole(
+        hole, world.wire(wire).ferrule_pose(), spec.ferrule_length_m, spec.ferrule_diameter_m / 2, 0.005
+    )
+
+
+def test_a_ferrule_pushed_to_the_bottom_is_stopped_by_the_wall_and_clamped() -> None:
+    world = World(seed=0)
+    try:
+        backend = world.backend
+        world.pick("W1", force_n=3.0)
+        end = _push(world, "X1.1", depth_m=0.016)  # 4 mm past the 12 mm bottom
+        where = _where(world, "W1", "X1.1")
+        # The back wall stops it (the finer contact step: at 1/300 s it sank 3 mm in).
+        assert 0.0115 <= where.depth_m <= 0.0125, where
+        assert where.inside
+        assert backend.clamps["X1.1"].wire == "W1"
+        assert p.getPhysicsEngineParameters(physicsClientId=backend.client)["fixedTimeStep"] == pytest.approx(0.001)
+        clamp = backend.clamps["X1.1"]
+        assert p.getConstraintInfo(clamp._constraint, physicsClientId=backend.client)[10] == pytest.approx(30.0)
+        # Pulled back 3 mm with the fingers (3 N: Coulomb holds ~4.8 N): the clamp keeps the
+        # ferrule, the wire slides in the fingers, and the wrist feels the pull.
+        held_before = _held_in_pad(world)
+        _pull(world, "X1.1", end, back_m=0.003)
+        assert abs(_where(world, "W1", "X1.1").depth_m - where.depth_m) < 0.0005
+        assert np.linalg.norm(_held_in_pad(world)[:3, 3] - held_before[:3, 3]) > 0.0015
+        axis = backend.scene.terminals["X1.1"].true[:3, 0]
+        assert (
+            float(backend.wrist_wrench().force_n @ -axis) < -2.5 or float(backend.wrist_wrench().force_n @ axis) > 2.5
+        )
+    finally:
+        world.close()
+
+
+@pytest.mark.slow
+def test_a_ferrule_short_of_the_clamp_line_is_not_held() -> None:
+    world = World(seed=0)
+    try:
+        backend = world.backend
+        world.pick("W1", force_n=3.0)
+        end = _push(world, "X1.1", depth_m=0.006)  # the clamp line is at 9 mm
+        assert 0.005 < _where(world, "W1", "X1.1").depth_m < 0.007
+        assert backend.clamps["X1.1"].wire is None
+        _pull(world, "X1.1", end, back_m=0.003)
+        assert _where(world, "W1", "X1.1").depth_m < 0.0045  # it came out with the fingers
+        assert backend.clamps["X1.1"].wire is None
+    finally:
+        world.close()
