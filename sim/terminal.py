@@ -153,42 +153,28 @@ class Clamp:
     def _engage(self, client: int, name: str, wire: object) -> None:
         # Made where the ferrule is: the constraint adds no motion, only a hold up to hold_n.
         anchor = self._ferrule_in_block(client, wire)
-        position, quaternion = position_quaternion(anchor)
-        self._constraint = p.createConstraint(
-            self.body,
-            -1,
-            wire.body,  # type: ignore[attr-defined]
-            wire.ferrule_link,  # type: ignore[attr-defined]
-            p.JOINT_FIXED,
-            [0, 0, 0],
-            parentFramePosition=position,
-            childFramePosition=[0, 0, 0],
-            parentFrameOrientation=quaternion,
-            physicsClientId=client,
-        )
-        p.changeConstraint(self._constraint, maxForce=self.spec.hold_n, physicsClientId=client)
-        self.wire, self._anchor = name, anchor
+        self._hold(client, wire.body, wire.ferrule_link, anchor)  # type: ignore[attr-defined]
+        self.wire = name
 
     def _follow(self, client: int, wire: object) -> None:
         """Re-anchor a ferrule that slid (pulled past hold_n): the hold resists, never drags back."""
         now = self._ferrule_in_block(client, wire)
         assert self._anchor is not None
         if np.linalg.norm(now[:3, 3] - self._anchor[:3, 3]) > SLIP_REANCHOR_M:
-            self._remake(client, *position_quaternion(now))
-            self._anchor = now
+            # The hold's frame on the block moves: a new constraint there (changeConstraint
+            # sets only the child's pivot and frame, here the ferrule's own COM).
+            p.removeConstraint(self._constraint, physicsClientId=client)
+            self._hold(client, wire.body, wire.ferrule_link, now)  # type: ignore[attr-defined]
 
-    def _remake(self, client: int, position: list[float], quaternion: list[float]) -> None:
-        # The hold's frame on the block moves: a new constraint there (changeConstraint sets
-        # only the child's pivot and frame, here the ferrule's own COM).
-        assert self._constraint is not None and self.wire is not None
-        info = p.getConstraintInfo(self._constraint, physicsClientId=client)
-        child_body, child_link = info[2], info[3]
-        p.removeConstraint(self._constraint, physicsClientId=client)
+    def _hold(self, client: int, body: int, link: int, anchor: np.ndarray) -> None:
+        """A fixed constraint from the block to the ferrule's COM at ``anchor`` (its pose in
+        the block frame), capped at hold_n: the clamp's grip."""
+        position, quaternion = position_quaternion(anchor)
         self._constraint = p.createConstraint(
             self.body,
             -1,
-            child_body,
-            child_link,
+            body,
+            link,
             p.JOINT_FIXED,
             [0, 0, 0],
             parentFramePosition=position,
@@ -197,6 +183,7 @@ class Clamp:
             physicsClientId=client,
         )
         p.changeConstraint(self._constraint, maxForce=self.spec.hold_n, physicsClientId=client)
+        self._anchor = anchor
 
     def _release(self, client: int) -> None:
         if self._constraint is not None:

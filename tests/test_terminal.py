@@ -11,7 +11,7 @@ import pybullet as p
 import pytest
 
 from sim.harness import World
-from sim.terminal import ferrule_in_hole
+from sim.terminal import ClampSpec, ferrule_in_hole
 from tests.test_grasp import _before_the_hole, _held_in_pad, _stream
 
 
@@ -103,9 +103,16 @@ def test_a_ferrule_pushed_to_the_bottom_is_stopped_by_the_wall_and_clamped() -> 
         assert abs(_where(world, "W1", "X1.1").depth_m - where.depth_m) < 0.0005
         assert np.linalg.norm(_held_in_pad(world)[:3, 3] - held_before[:3, 3]) > 0.0015
         axis = backend.scene.terminals["X1.1"].true[:3, 0]
-        assert (
-            float(backend.wrist_wrench().force_n @ -axis) < -2.5 or float(backend.wrist_wrench().force_n @ axis) > 2.5
-        )
+        assert abs(float(backend.wrist_wrench().force_n @ axis)) > 2.5  # the pull, felt along the hole axis
+        # A clamp weaker than the grip (1.5 N): the ferrule slides out with the fingers and
+        # is let go once its tip is back above the clamp line.
+        backend.take_events()
+        clamp.spec = ClampSpec(depth_m=clamp.spec.depth_m, hold_n=1.5)
+        p.changeConstraint(clamp._constraint, maxForce=1.5, physicsClientId=backend.client)
+        _pull(world, "X1.1", world.motion.frame_pose(), back_m=0.005)
+        assert _where(world, "W1", "X1.1").depth_m < clamp.spec.depth_m
+        assert clamp.wire is None
+        assert ("clamp.released", {"terminal": "X1.1", "wire": "W1"}) in backend.take_events()
     finally:
         world.close()
 
