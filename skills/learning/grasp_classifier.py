@@ -15,6 +15,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from .checkpoint import load_state
+
 WEIGHTS = Path(__file__).resolve().parent / "weights" / "grasp_classifier.pt"
 TAXEL_SCALE_N = 3.0  # inputs are taxel loads / 3 N: a 3 N grasp spreads to O(1) values
 
@@ -57,13 +59,7 @@ def save_classifier(model: GraspClassifier, path: Path, metrics: dict | None = N
 @functools.lru_cache(maxsize=4)
 def load_classifier(path: str | None = None) -> GraspClassifier:
     """The classifier from ``path`` (default: the shipped weights), on CPU, in eval mode."""
-    source = Path(path) if path else WEIGHTS
-    if not source.exists():
-        raise FileNotFoundError(f"no grasp-classifier weights at {source}: run `wiring-bt train grasp-classifier`")
-    model = GraspClassifier()
-    model.load_state_dict(torch.load(source, map_location="cpu", weights_only=True))
-    model.eval()
-    return model
+    return load_state(GraspClassifier(), Path(path) if path else WEIGHTS, "grasp-classifier")
 
 
 def trained_threshold(path: str | None = None) -> float:

@@ -1,0 +1,52 @@
+"""Tactile-force regression (issue 10, item 2): the networks' shapes, the sliding windows and
+the thresholded force of thesis §4.3.2."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from sim.training.force_data import DIRECTIONS, Press
+from sim.training.train_force import windows
+from skills.learning.force_regressor import WINDOW, ForceANN, ForceRNN, predict, thresholded
+
+
+def test_the_networks_have_the_thesis_shapes() -> None:
+    rnn = ForceRNN()
+    assert rnn.lstm.num_layers == 2 and rnn.lstm.hidden_size == 100 and rnn.lstm.input_size == 16
+    dense = [m.out_features for m in rnn.head if isinstance(m, torch.nn.Linear)]
+    assert dense == [16, 8, 4, 3]
+    assert predict(rnn, np.zeros((7, WINDOW, 16))).shape == (7, 3)
+    ann = ForceANN()
+    assert [m.out_features for m in ann.layers if isinstance(m, torch.nn.Linear)] == [16, 3]
+    assert predict(ann, np.zeros((7, 16))).shape == (7, 3)
+
+
+def test_windows_slide_by_one_frame_within_each_press() -> None:
+    press = Press(
+        0, "W1", "+x", np.arange(10 * 16, dtype=float).reshape(10, 16), np.arange(30, dtype=float).reshape(10, 3)
+    )
+    other = Press(1, "W2", "+y", np.ones((4, 16)), np.ones((4, 3)))  # shorter than a window: none
+    x, y = windows([press, other])
+    assert x.shape == (10 - WINDOW + 1, WINDOW, 16) and y.shape == (10 - WINDOW + 1, 3)
+    assert np.array_equal(x[0], press.taxels_n[:WINDOW]) and np.array_equal(y[0], press.force_n[WINDOW - 1])
+    assert np.array_equal(x[-1], press.taxels_n[-WINDOW:]) and np.array_equal(y[-1], press.force_n[-1])
+
+
+def test_the_thresholded_force_is_zero_below_each_axis_threshold() -> None:
+    force = np.array([[0.05, -0.3, 1.0], [-0.2, 0.01, -0.02]])
+    cut = thresholded(force, np.array([0.1, 0.1, 0.05]))
+    assert np.array_equal(cut, [[0.0, -0.3, 1.0], [-0.2, 0.0, 0.0]])
+
+
+def test_the_presses_are_along_the_wire_frame_axes_a_board_can_push() -> None:
+    assert DIRECTIONS == ("+x", "+y", "-y", "+z", "-z")
+
+
+def test_missing_weights_name_the_command_that_makes_them(tmp_path) -> None:
+    import pytest
+
+    from skills.learning.force_regressor import load_rnn
+
+    with pytest.raises(FileNotFoundError, match=r"run `wiring-bt train force-regressor`"):
+        load_rnn(str(tmp_path / "none.pt"))
