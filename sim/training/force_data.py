@@ -185,6 +185,10 @@ def _press(world, start: np.ndarray, u: np.ndarray, board: int) -> tuple[np.ndar
         if phase == "bias":
             bias.append(force_tcp)
             continue
+        if p.getContactPoints(bodyA=backend.robot.body, bodyB=board, physicsClientId=backend.client):
+            servo.stop()
+            world.wait(0.1)
+            return None  # the hand touched the board: not a press of the ferrule alone
         if touched_at is None and np.linalg.norm(force_tcp - np.mean(bias, axis=0)) > TOUCH_N:
             touched_at = depth
         taxels.append(frame.taxels_n.copy())
