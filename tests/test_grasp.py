@@ -1,6 +1,7 @@
 """The grasp holds by friction alone: no more than Coulomb (and no less than most of it), no
 creep of a held wire in free air, and a grasp that survives a change of the physics step.
-``python -m pytest -k grasp_creep`` runs the creep tests alone (issue 13)."""
+``python -m pytest -m "" -k grasp_creep`` runs the creep tests alone, W2's slow one too
+(issue 13)."""
 
 from __future__ import annotations
 
@@ -88,12 +89,14 @@ APPROACHES = [np.zeros(3)] + [
 ]
 
 
-@pytest.mark.parametrize("wire", ["W1", "W2"])
+# W2 is slow (150 s at the contact step): `python -m pytest -m "" -k grasp_creep` runs both.
+@pytest.mark.parametrize("wire", ["W1", pytest.param("W2", marks=pytest.mark.slow)])
 def test_grasp_creep_a_held_wire_keeps_its_pose_in_the_fingers_at_every_approach(wire: str) -> None:
     # Nine approach poses before X1.1 (on its axis, and 1.5 and 3 mm off it in four
     # directions), the wrist rolled 30° about the hole axis; at each, 5 s of small streamed
     # moves (±2 mm along the axis, never touching): the wire turns < 1° and slips < 0.5 mm
-    # in the fingers, at the physics step insertion uses (the scene's 1/300 s).
+    # in the fingers, at the physics step insertion uses: 10 mm before the mouth the
+    # backend runs its contact step, 1/1000 s (the carry there, at 1/300 s).
     world = World(seed=0)
     try:
         world.pick(wire, force_n=3.0)
