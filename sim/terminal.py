@@ -25,6 +25,7 @@ import numpy as np
 import pybullet as p
 
 from .poses import link_com_pose, position_quaternion
+from .wire import Wire
 
 __all__ = ["Clamp", "ClampSpec", "FerruleInHole", "ferrule_in_hole"]
 
@@ -93,7 +94,7 @@ class Clamp:
     _constraint: int | None = None
     _anchor: np.ndarray | None = None  # the held ferrule's COM in the block frame
 
-    def update(self, client: int, wires: dict[str, object]) -> list[tuple[str, dict]]:
+    def update(self, client: int, wires: dict[str, Wire]) -> list[tuple[str, dict]]:
         """One tick: engage, slide or release. Returns events (``clamp.engaged``, ...)."""
         events: list[tuple[str, dict]] = []
         if self.wire is not None:
@@ -101,14 +102,14 @@ class Clamp:
             where = self._where(wire)
             self.depth_m = where.depth_m
             if where.depth_m < self.spec.depth_m:
+                events.append(("clamp.released", {"terminal": self.terminal, "wire": self.wire}))
                 self._release(client)
-                events.append(("clamp.released", {"terminal": self.terminal, "wire": self.wire_name(wire)}))
             else:
                 self._follow(client, wire)
             return events
         for name, wire in wires.items():
-            tip = wire.tip_position()  # type: ignore[attr-defined]
-            if np.linalg.norm(tip - self.hole[:3, 3]) > NEAR_M + wire.spec.ferrule_length_m:  # type: ignore[attr-defined]
+            tip = wire.tip_position()
+            if np.linalg.norm(tip - self.hole[:3, 3]) > NEAR_M + wire.spec.ferrule_length_m:
                 continue
             where = self._where(wire)
             if where.depth_m >= self.spec.depth_m and where.inside and self._at_rest(client, wire):
@@ -119,44 +120,40 @@ class Clamp:
                 break
         return events
 
-    def _at_rest(self, client: int, wire: object) -> bool:
+    def _at_rest(self, client: int, wire: Wire) -> bool:
         state = p.getLinkState(
-            wire.body,  # type: ignore[attr-defined]
-            wire.ferrule_link,  # type: ignore[attr-defined]
+            wire.body,
+            wire.ferrule_link,
             computeLinkVelocity=1,
             physicsClientId=client,
         )
         return abs(float(np.dot(state[6], self.hole[:3, 0]))) < AT_REST_M_S
 
-    @staticmethod
-    def wire_name(wire: object) -> str:
-        return str(wire.spec.name)  # type: ignore[attr-defined]
-
-    def _where(self, wire: object) -> FerruleInHole:
-        spec = wire.spec  # type: ignore[attr-defined]
+    def _where(self, wire: Wire) -> FerruleInHole:
+        spec = wire.spec
         return ferrule_in_hole(
             self.hole,
             wire.ferrule_pose(),
             spec.ferrule_length_m,
             spec.ferrule_diameter_m / 2,
-            self.hole_size_m,  # type: ignore[attr-defined]
+            self.hole_size_m,
         )
 
-    def _ferrule_in_block(self, client: int, wire: object) -> np.ndarray:
+    def _ferrule_in_block(self, client: int, wire: Wire) -> np.ndarray:
         block = np.eye(4)
         position, orientation = p.getBasePositionAndOrientation(self.body, physicsClientId=client)
         block[:3, :3] = np.array(p.getMatrixFromQuaternion(orientation)).reshape(3, 3)
         block[:3, 3] = position
-        com = link_com_pose(client, wire.body, wire.ferrule_link)  # type: ignore[attr-defined]
+        com = link_com_pose(client, wire.body, wire.ferrule_link)
         return np.linalg.inv(block) @ com
 
-    def _engage(self, client: int, name: str, wire: object) -> None:
+    def _engage(self, client: int, name: str, wire: Wire) -> None:
         # Made where the ferrule is: the constraint adds no motion, only a hold up to hold_n.
         anchor = self._ferrule_in_block(client, wire)
-        self._hold(client, wire.body, wire.ferrule_link, anchor)  # type: ignore[attr-defined]
+        self._hold(client, wire.body, wire.ferrule_link, anchor)
         self.wire = name
 
-    def _follow(self, client: int, wire: object) -> None:
+    def _follow(self, client: int, wire: Wire) -> None:
         """Re-anchor a ferrule that slid (pulled past hold_n): the hold resists, never drags back."""
         now = self._ferrule_in_block(client, wire)
         assert self._anchor is not None
@@ -164,7 +161,7 @@ class Clamp:
             # The hold's frame on the block moves: a new constraint there (changeConstraint
             # sets only the child's pivot and frame, here the ferrule's own COM).
             p.removeConstraint(self._constraint, physicsClientId=client)
-            self._hold(client, wire.body, wire.ferrule_link, now)  # type: ignore[attr-defined]
+            self._hold(client, wire.body, wire.ferrule_link, now)
 
     def _hold(self, client: int, body: int, link: int, anchor: np.ndarray) -> None:
         """A fixed constraint from the block to the ferrule's COM at ``anchor`` (its pose in

@@ -25,8 +25,6 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 
-from wiring_bt.faults import FaultPlan
-
 from ..poses import position_quaternion
 
 # Where the presses happen: the TCP straight down, the wire pointing +x, clear of everything.
@@ -87,14 +85,14 @@ def _wire_frame(tcp: np.ndarray, ferrule: np.ndarray) -> np.ndarray:
 
 
 def collect_presses(seed: int) -> list[Press]:
-    """The six presses of one grasp in the world of ``seed`` (empty if the grasp failed)."""
+    """The presses of one grasp (one per direction that completed) in the world of
+    ``seed``; empty if the grasp failed."""
     from sim.harness import World
 
     rng = np.random.default_rng([seed, 0xF0CE])
     world = World(seed=seed)
     try:
         backend = world.backend
-        backend.effects.plan = FaultPlan()
         wire = str(rng.choice(["W1", "W2"]))
         world.pick(wire, force_n=3.0, lift_m=0.10, toward_tip_m=float(rng.uniform(-0.008, 0.010)))
         if backend.grasped_wire != wire:
