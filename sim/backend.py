@@ -222,8 +222,9 @@ class PyBulletBackend:
         self._update_grasp()
         if self.scene is not None and self.clamps:
             wires = {name: slot.wire for name, slot in self.scene.wires.items()}
+            tips = {name: wire.tip_position() for name, wire in wires.items()}
             for clamp in self.clamps.values():
-                self._clamp_events.extend(clamp.update(c, wires))
+                self._clamp_events.extend(clamp.update(c, wires, tips))
         for name in self._awake:
             self._wire(name).update_plasticity()
         if self.scene is not None and self.scene.rope is not None:

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 
-from .poses import link_com_pose, position_quaternion
+from .poses import link_com_pose, link_frame_pose, position_quaternion
 from .wire import Wire
 
 __all__ = ["Clamp", "ClampSpec", "FerruleInHole", "ferrule_in_hole"]
@@ -94,8 +94,9 @@ class Clamp:
     _constraint: int | None = None
     _anchor: np.ndarray | None = None  # the held ferrule's COM in the block frame
 
-    def update(self, client: int, wires: dict[str, Wire]) -> list[tuple[str, dict]]:
-        """One tick: engage, slide or release. Returns events (``clamp.engaged``, ...)."""
+    def update(self, client: int, wires: dict[str, Wire], tips: dict[str, np.ndarray]) -> list[tuple[str, dict]]:
+        """One tick: engage, slide or release. ``tips``: each wire's ferrule tip, world
+        (measured once per tick for every clamp). Returns events (``clamp.engaged``, ...)."""
         events: list[tuple[str, dict]] = []
         if self.wire is not None:
             wire = wires[self.wire]
@@ -108,8 +109,7 @@ class Clamp:
                 self._follow(client, wire)
             return events
         for name, wire in wires.items():
-            tip = wire.tip_position()
-            if np.linalg.norm(tip - self.hole[:3, 3]) > NEAR_M + wire.spec.ferrule_length_m:
+            if np.linalg.norm(tips[name] - self.hole[:3, 3]) > NEAR_M + wire.spec.ferrule_length_m:
                 continue
             where = self._where(wire)
             if where.depth_m >= self.spec.depth_m and where.inside and self._at_rest(client, wire):
@@ -140,12 +140,8 @@ class Clamp:
         )
 
     def _ferrule_in_block(self, client: int, wire: Wire) -> np.ndarray:
-        block = np.eye(4)
-        position, orientation = p.getBasePositionAndOrientation(self.body, physicsClientId=client)
-        block[:3, :3] = np.array(p.getMatrixFromQuaternion(orientation)).reshape(3, 3)
-        block[:3, 3] = position
-        com = link_com_pose(client, wire.body, wire.ferrule_link)
-        return np.linalg.inv(block) @ com
+        block = link_frame_pose(client, self.body, -1)
+        return np.linalg.inv(block) @ link_com_pose(client, wire.body, wire.ferrule_link)
 
     def _engage(self, client: int, name: str, wire: Wire) -> None:
         # Made where the ferrule is: the constraint adds no motion, only a hold up to hold_n.
@@ -165,7 +161,10 @@ class Clamp:
 
     def _hold(self, client: int, body: int, link: int, anchor: np.ndarray) -> None:
         """A fixed constraint from the block to the ferrule's COM at ``anchor`` (its pose in
-        the block frame), capped at hold_n: the clamp's grip."""
+        the block frame), capped at hold_n: the clamp's grip. ``anchor`` is always where the
+        ferrule is now, so making it moves nothing and places nothing inside a solid; the cap
+        is the clamp's rated hold (tests/test_terminal.py: held against the fingers' pull,
+        slid out by it when weaker than the grip, let go above the line)."""
         position, quaternion = position_quaternion(anchor)
         self._constraint = p.createConstraint(
             self.body,
