@@ -113,6 +113,7 @@ class CartesianServo:
         # full deceleration for a tick (3 mm of tracking error on a 63 mm/s circle, measured).
         self._input.synchronization = ruckig.Synchronization.No
         self._input.control_interface = ruckig.ControlInterface.Velocity
+        self._input.target_acceleration = [0.0] * limits.dof
         self._output = ruckig.OutputParameter(limits.dof)
 
     @property
@@ -218,9 +219,12 @@ class CartesianServo:
         # tick's move of the goal, the gain closes what was left from before it.
         behind = self._goal_q - feed_forward * self.period_s - q
         wanted = np.clip(feed_forward + self.gain_per_s * behind, -limit, limit)
-        inputs.target_acceleration = [0.0] * len(q)
-        if self._update(wanted) is None:  # pragma: no cover - Ruckig reaches any velocity within the limits
-            raise RuntimeError("Ruckig found no servo step")
+        inputs.target_velocity = wanted.tolist()
+        result = self._otg.update(inputs, self._output)  # RuckigError: invalid input, a bug
+        if result not in (ruckig.Result.Working, ruckig.Result.Finished):  # pragma: no cover
+            raise RuntimeError(
+                f"Ruckig found no servo step ({result.name})"
+            )  # any velocity within the limits is reachable
         out = self._output
         new = (np.array(out.new_position), np.array(out.new_velocity), np.array(out.new_acceleration))
         self._fresh = False
@@ -230,11 +234,3 @@ class CartesianServo:
         error_rad = float(np.linalg.norm(pin.log3(pose[:3, :3].T @ self._target[:3, :3])))
         self.last = ServoStep(new[0], new[1], new[2], error_m, error_rad)
         return self.last
-
-    def _update(self, target_velocity: np.ndarray) -> ruckig.Result | None:
-        self._input.target_velocity = target_velocity.tolist()
-        try:
-            result = self._otg.update(self._input, self._output)
-        except ruckig.RuckigError:
-            return None
-        return result if result in (ruckig.Result.Working, ruckig.Result.Finished) else None
