@@ -222,9 +222,8 @@ class CartesianServo:
         inputs.target_velocity = wanted.tolist()
         result = self._otg.update(inputs, self._output)  # RuckigError: invalid input, a bug
         if result not in (ruckig.Result.Working, ruckig.Result.Finished):  # pragma: no cover
-            raise RuntimeError(
-                f"Ruckig found no servo step ({result.name})"
-            )  # any velocity within the limits is reachable
+            # Any velocity within the limits is reachable: this would be a bug.
+            raise RuntimeError(f"Ruckig found no servo step ({result.name})")
         out = self._output
         new = (np.array(out.new_position), np.array(out.new_velocity), np.array(out.new_acceleration))
         self._fresh = False
