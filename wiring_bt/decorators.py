@@ -11,30 +11,13 @@ import py_trees
 from py_trees.common import Status
 
 from .blackboard import MissingKey
-from .context import TIME_EPS_S, RunContext
-from .leaf import failure_reason_of, node_context, report_failure
+from .context import TIME_EPS_S
+from .leaf import InRun, failure_reason_of, report_failure
 
 __all__ = ["ForEach", "Inverter", "Retry", "Timeout"]
 
 
-class _Reporting:
-    """What each of these decorators keeps: the run's context (given in ``setup``), its path
-    in the tree and its failure reason (what :func:`report_failure` records)."""
-
-    failure_reason: str | None
-    context: RunContext
-    node_path: str
-
-    def _in_run(self, name: str) -> None:
-        self.failure_reason = None
-        self.context = RunContext()
-        self.node_path = name
-
-    def setup(self, **kwargs: Any) -> None:
-        self.context = node_context(kwargs, self)  # type: ignore[arg-type]  # a Behaviour, by its subclasses
-
-
-class Inverter(_Reporting, py_trees.decorators.Inverter):
+class Inverter(InRun, py_trees.decorators.Inverter):
     """py_trees' Inverter that keeps the run's failures true: a failure below it that it
     turns into success is withdrawn from the summary's ``failures`` (``node.absorbed``), and
     a success it turns into failure is reported, with a reason."""
@@ -55,7 +38,7 @@ class Inverter(_Reporting, py_trees.decorators.Inverter):
         return status
 
 
-class Retry(_Reporting, py_trees.decorators.Retry):
+class Retry(InRun, py_trees.decorators.Retry):
     """py_trees' Retry that also writes the attempt number (1-based) and reports attempts."""
 
     def __init__(self, name: str, child: py_trees.behaviour.Behaviour, attempts: int, as_key: str | None):
@@ -98,7 +81,7 @@ class Retry(_Reporting, py_trees.decorators.Retry):
         return status
 
 
-class Timeout(_Reporting, py_trees.decorators.Decorator):
+class Timeout(InRun, py_trees.decorators.Decorator):
     """Fail, halting the child, when it is still RUNNING after ``seconds`` of robot time."""
 
     def __init__(self, name: str, child: py_trees.behaviour.Behaviour, seconds: float):
@@ -122,7 +105,7 @@ class Timeout(_Reporting, py_trees.decorators.Decorator):
         return Status.RUNNING
 
 
-class ForEach(_Reporting, py_trees.decorators.Decorator):
+class ForEach(InRun, py_trees.decorators.Decorator):
     """Run the child once per item, the item under ``as_key``; stop at the first failure."""
 
     def __init__(

@@ -15,7 +15,7 @@ from .context import TIME_EPS_S, Clock, RunContext
 from .errors import NodeError
 from .registry import NodeType, Param
 
-__all__ = ["Leaf", "SkillFailure", "failure_reason_of", "node_context", "report_failure"]
+__all__ = ["InRun", "Leaf", "SkillFailure", "failure_reason_of", "node_context", "report_failure"]
 
 
 class SkillFailure(Exception):
@@ -75,7 +75,25 @@ def failure_reason_of(node: py_trees.behaviour.Behaviour) -> tuple[py_trees.beha
     return None
 
 
-class Leaf(py_trees.behaviour.Behaviour):
+class InRun:
+    """What each of our nodes keeps (leaves and our decorators): the run's context (given in
+    ``setup``), its path in the tree and its failure reason (what :func:`report_failure`
+    records)."""
+
+    failure_reason: str | None
+    context: RunContext
+    node_path: str
+
+    def _in_run(self, name: str) -> None:
+        self.failure_reason = None
+        self.context = RunContext()
+        self.node_path = name
+
+    def setup(self, **kwargs: Any) -> None:
+        self.context = node_context(kwargs, self)  # type: ignore[arg-type]  # a Behaviour, by its subclasses
+
+
+class Leaf(InRun, py_trees.behaviour.Behaviour):
     """A leaf whose work is ``run(**params)``: a generator, or a plain method for instant work.
 
     Each ``yield`` ends the tick with RUNNING, ``return`` ends it with SUCCESS, and
@@ -105,9 +123,7 @@ class Leaf(py_trees.behaviour.Behaviour):
         self.params: dict[str, Any] = dict(params or {})
         self._dynamic = [k for k, v in self.params.items() if next(references(v), None) is not None]
         self._index = {p.name: p for p in self.PARAMS}
-        self.node_path = name
-        self.failure_reason: str | None = None
-        self.context: RunContext = RunContext()
+        self._in_run(name)
         self._work: Iterator[None] | None = None
 
     @classmethod
@@ -146,7 +162,7 @@ class Leaf(py_trees.behaviour.Behaviour):
         (override; called by ``setup``, so a missing file fails the run before anything moves)."""
 
     def setup(self, **kwargs: Any) -> None:
-        self.context = node_context(kwargs, self)
+        super().setup(**kwargs)
         self.load()
 
     def initialise(self) -> None:
