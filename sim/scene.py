@@ -53,6 +53,7 @@ _SCHEMA: dict[str, Any] = {
         "blocks": _INT,
         "hole_size": _NUM,
         "hole_depth": _NUM,
+        "chamfer": _NUM,
         "axis_deg": _NUM,
         "row_deg": _NUM,
         "uncertainty": {"mm": _NUM, "deg": _NUM},
@@ -312,47 +313,109 @@ def _wire_spec(entry: dict[str, Any], rack: dict[str, Any]) -> WireSpec:
     return maker(entry["name"], rgba)
 
 
-def _terminal_block(client: int, hole_pose: np.ndarray, hole: float, depth: float) -> int:
+def _terminal_block(client: int, hole_pose: np.ndarray, hole: float, depth: float, chamfer: float = 0.0) -> int:
     """A terminal block around a square hole: four walls and a back, one static body.
 
-    ``hole_pose``: origin at the mouth, x into the block.
+    ``hole_pose``: origin at the mouth, x into the block. ``chamfer``: each wall's edge at
+    the mouth is cut at 45° by this much, so the mouth is a funnel (a push-in terminal's
+    conductor entry) that turns a ferrule arriving off-centre into the hole. The walls are
+    convex hulls (links of the block, fixed), each inset by Bullet's collision margin for a
+    hull (1 mm, measured; a link's margin cannot be changed), which rounds it out again to
+    the wall's true faces, its edges rounded by 1 mm. The chamfer is not drawn (the walls'
+    pictures are boxes): no camera looks into the holes.
     """
     wall, outer = 0.004, hole + 2 * 0.004
-    shapes, positions = [], []
-    half = hole / 2 + wall / 2
-    for size, offset in (
-        ([depth, wall, outer], [depth / 2, half, 0]),
-        ([depth, wall, outer], [depth / 2, -half, 0]),
-        ([depth, hole, wall], [depth / 2, 0, half]),
-        ([depth, hole, wall], [depth / 2, 0, -half]),
-        ([wall, outer, outer], [depth + wall / 2, 0, 0]),
-    ):
-        shapes.append(size)
-        positions.append(offset)
-    collision = p.createCollisionShapeArray(
-        [p.GEOM_BOX] * len(shapes),
-        halfExtents=[[s / 2 for s in size] for size in shapes],
-        collisionFramePositions=positions,
-        physicsClientId=client,
+    half, rim = hole / 2, hole / 2 + wall
+    c = min(max(chamfer, 0.0), wall, depth)
+    # One wall, hole side towards -v (v the wall's outward normal in the hole plane), as a
+    # section in (x, v) extruded across the face: the corner at the mouth cut by the chamfer.
+    section = _inset([(0.0, half + c), (c, half), (depth, half), (depth, rim), (0.0, rim)], HULL_MARGIN_M)
+    walls = []
+    for v, w in ((1, 2), (2, 1)):  # v: the axis of the wall's normal, w: the extrusion axis
+        for sign in (1.0, -1.0):
+            vertices = []
+            for x, along in section:
+                for across in (-rim + HULL_MARGIN_M, rim - HULL_MARGIN_M):
+                    point = [x, 0.0, 0.0]
+                    point[v], point[w] = sign * along, across
+                    vertices.append(point)
+            walls.append(vertices)
+    hulls = [p.createCollisionShape(p.GEOM_MESH, vertices=v, physicsClientId=client) for v in walls]
+    boxes = [
+        ([depth, wall, outer], [depth / 2, half + wall / 2, 0]),
+        ([depth, wall, outer], [depth / 2, -half - wall / 2, 0]),
+        ([depth, hole, wall], [depth / 2, 0, half + wall / 2]),
+        ([depth, hole, wall], [depth / 2, 0, -half - wall / 2]),
+    ]
+    grey = [0.55, 0.6, 0.65, 1.0]
+    pictures = [
+        p.createVisualShape(
+            p.GEOM_BOX,
+            halfExtents=[s / 2 for s in size],
+            visualFramePosition=offset,
+            rgbaColor=grey,
+            physicsClientId=client,
+        )
+        for size, offset in boxes
+    ]
+    back_half = [wall / 2, outer / 2, outer / 2]
+    back = p.createCollisionShape(
+        p.GEOM_BOX, halfExtents=back_half, collisionFramePosition=[depth + wall / 2, 0, 0], physicsClientId=client
     )
-    visual = p.createVisualShapeArray(
-        [p.GEOM_BOX] * len(shapes),
-        halfExtents=[[s / 2 for s in size] for size in shapes],
-        visualFramePositions=positions,
-        rgbaColors=[[0.55, 0.6, 0.65, 1.0]] * len(shapes),
+    back_picture = p.createVisualShape(
+        p.GEOM_BOX,
+        halfExtents=back_half,
+        visualFramePosition=[depth + wall / 2, 0, 0],
+        rgbaColor=grey,
         physicsClientId=client,
     )
     from wiring_bt.backend import Pose
 
     quaternion = Pose.from_matrix(hole_pose).quaternion_xyzw.tolist()
-    return p.createMultiBody(
+    count = len(hulls)
+    body = p.createMultiBody(
         0.0,
-        collision,
-        visual,
+        back,
+        back_picture,
         basePosition=hole_pose[:3, 3].tolist(),
         baseOrientation=quaternion,
+        linkMasses=[0.0] * count,
+        linkCollisionShapeIndices=hulls,
+        linkVisualShapeIndices=pictures,
+        linkPositions=[[0.0, 0.0, 0.0]] * count,
+        linkOrientations=[[0.0, 0.0, 0.0, 1.0]] * count,
+        linkInertialFramePositions=[[0.0, 0.0, 0.0]] * count,
+        linkInertialFrameOrientations=[[0.0, 0.0, 0.0, 1.0]] * count,
+        linkParentIndices=[0] * count,
+        linkJointTypes=[p.JOINT_FIXED] * count,
+        linkJointAxis=[[0.0, 0.0, 1.0]] * count,
         physicsClientId=client,
     )
+    return body
+
+
+HULL_MARGIN_M = 0.001  # Bullet's collision margin around a convex hull (getDynamicsInfo)
+
+
+def _inset(polygon: list[tuple[float, float]], margin: float) -> list[tuple[float, float]]:
+    """A convex polygon (counter-clockwise or clockwise) with every edge moved ``margin``
+    inwards: the hull that, grown by the margin, is the polygon again."""
+    points = np.array(polygon, dtype=float)
+    n = len(points)
+    centre = points.mean(axis=0)
+    lines = []
+    for i in range(n):
+        a, b = points[i], points[(i + 1) % n]
+        normal = np.array([b[1] - a[1], a[0] - b[0]])
+        normal /= np.linalg.norm(normal)
+        if normal @ (centre - a) < 0:  # point it inwards
+            normal = -normal
+        lines.append((normal, float(normal @ a) + margin))
+    out = []
+    for i in range(n):
+        (n1, d1), (n2, d2) = lines[i - 1], lines[i]
+        out.append(tuple(np.linalg.solve(np.array([n1, n2]), np.array([d1, d2]))))
+    return out
 
 
 DEFECTIVE_SHARE = 0.35  # of the wires get a bad-crimped ferrule in randomised scenes
@@ -498,7 +561,7 @@ def build_switchgear(
         name = f"{rail['name']}.{block + 1}"
         nominal = transform(axis, first + row * block * rail["pitch"])
         true = effects.terminal_pose(name, _perturb(place_rng, nominal, unc["mm"], unc["deg"]), rot_z)
-        body = _terminal_block(client, true, rail["hole_size"], rail["hole_depth"])
+        body = _terminal_block(client, true, rail["hole_size"], rail["hole_depth"], rail.get("chamfer", 0.0))
         scene.terminals[name] = Terminal(name, nominal, true, body)
     return scene
 

@@ -35,6 +35,9 @@ din_rail:
   blocks: 4
   hole_size: 0.005
   hole_depth: 0.012
+  # The mouth's edges cut at 45° by this much: a funnel, as a push-in terminal's conductor
+  # entry has, that guides a ferrule arriving up to this far off-centre into the hole.
+  chamfer: 0.0015
   uncertainty: {mm: 1.0, deg: 1.0}   # true poses lie within this of the nominal ones
   # Push-in spring clamps (sim/terminal.py): a ferrule whose tip is past depth_m, inside the
   # hole, is held up to hold_n (real push-in terminals hold tens of newtons).
