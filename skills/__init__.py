@@ -12,12 +12,22 @@ from .base import Skill, SkillFailure
 from .correct_pose import CorrectPose
 from .detect_terminal import DetectTerminal
 from .grasp import GraspWire, PlaceWire, VerifyGrasp
+from .insert import InsertWire, VerifyConnection
 from .motion import MOTION_SKILLS
 
 __all__ = ["SKILLS", "Skill", "SkillFailure", "register"]
 
 # Skill classes in the order `wiring-bt skills` lists them.
-SKILLS: tuple[type[Skill], ...] = (*MOTION_SKILLS, DetectTerminal, GraspWire, VerifyGrasp, CorrectPose, PlaceWire)
+SKILLS: tuple[type[Skill], ...] = (
+    *MOTION_SKILLS,
+    DetectTerminal,
+    GraspWire,
+    VerifyGrasp,
+    CorrectPose,
+    InsertWire,
+    VerifyConnection,
+    PlaceWire,
+)
 
 
 def register(registry: Registry) -> None:

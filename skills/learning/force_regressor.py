@@ -71,3 +71,36 @@ def load_rnn(path: str | None = None) -> tuple[ForceRNN, np.ndarray]:
     model = load_state(ForceRNN(), source, "force-regressor")
     figures = json.loads(source.with_suffix(".json").read_text())
     return model, np.array(figures["thresholds_n"], dtype=float)
+
+
+class ForceEstimator:
+    """f(t) of thesis §4.3.2 from a stream of tactile frames: the RNN over the last WINDOW
+    frames (each new 25 ms frame enters once), thresholded per axis; zero until the first
+    window is full (f(t) = 0 for t < 0)."""
+
+    def __init__(self, model: ForceRNN, thresholds_n: np.ndarray):
+        self.model, self.thresholds_n = model, np.asarray(thresholds_n, dtype=float)
+        self.baseline_n = np.zeros(16)
+        self._frames: list[np.ndarray] = []
+        self._last_time_s: float | None = None
+        self.force_n = np.zeros(3)
+        self.raw_n = np.zeros(3)
+
+    def tare(self, taxels_n: np.ndarray) -> None:
+        """Read from now on only what is added to this load (thesis §4.3.1: the sensor reset
+        per grasp), as the sensor's own tare does (``RobotBackend.reset_tactile_offsets``,
+        which the training presses used): what falls below it reads zero. Done here so that
+        the sensor itself is left as the next grasp's classifier expects it."""
+        self.baseline_n = np.asarray(taxels_n, dtype=float).copy()
+
+    def feed(self, taxels_n: np.ndarray, time_s: float) -> bool:
+        """Take a frame; returns whether it was new (and the estimate updated)."""
+        if self._last_time_s is not None and time_s <= self._last_time_s:
+            return False
+        self._last_time_s = time_s
+        tared = np.maximum(np.asarray(taxels_n, dtype=float) - self.baseline_n, 0.0)
+        self._frames = [*self._frames[-(WINDOW - 1) :], tared.astype(np.float32)]
+        if len(self._frames) == WINDOW:
+            self.raw_n = predict(self.model, np.stack(self._frames)[None])[0].astype(float)
+            self.force_n = thresholded(self.raw_n, self.thresholds_n)
+        return True

@@ -1,0 +1,426 @@
+"""``insert_wire`` and ``verify_connection``: the held terminal into its hole, and a pull
+test that it stayed there (thesis §2.5.5, ch. 4).
+
+``insert_wire`` lines the measured terminal (``correct_pose``'s ^{ee}T_w) up with the
+hole's axis a little before its mouth, tares the pad, and then pushes it in:
+
+- ``closed_loop`` (ch. 4): the controller of eq. 4.1–4.6 (:mod:`skills.insert_control`),
+  fed each 10 ms with the force the tactile RNN estimates from the 16 taxels, streams the
+  tool's target through the motion layer's servo. Done when every error is inside its
+  ball.
+- ``open_loop`` (§2.5.5): straight along the hole axis at a constant speed, watched by the
+  same force estimate: rubbing inside the hole goes on, a push beyond ``max_force_n``
+  is a collision.
+
+Both fail, after backing out to where they started, with the reason: the tactile sensor
+silent or NaN (nothing is pushed blind), a force beyond ``max_force_n``, the push stalled
+against something (a collision the controller cannot resolve), the wire bowing between
+fingers and hole (buckling: the tool went on under load while the tip did not), or the
+timeout. Everything they judge by is the robot's own sensing: encoders, pad, wrist.
+
+``verify_connection`` pulls the wire back gently with the fingers still closed: a clamped
+ferrule holds, and the wrist feels the pull; a loose one comes along and the wrist feels
+next to nothing. Only then does it let go and retreat.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+
+from wiring_bt.backend import Pose
+from wiring_bt.registry import REQUIRED, Param
+
+from .base import SkillFailure
+from .insert_control import Gains, InsertionController
+from .motion import GripperSkill, MotionSkill
+
+TARE_SETTLE_S = 0.3  # still before the pad is tared and the wrist's bias read
+STALE_TACTILE_S = 0.2  # no new tactile frame for this long: the sensor is silent
+BACK_OFF_SPEED_M_S = 0.01
+TRACE_EVERY = 10  # an insert.trace event (debug) every this many ticks
+
+
+def _frame(x: np.ndarray, y: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    pose = np.eye(4)
+    pose[:3, :3] = np.column_stack([x, y, np.cross(x, y)])
+    pose[:3, 3] = origin
+    return pose
+
+
+def aligned_tcp(hole: np.ndarray, wire_in_tcp: np.ndarray, tip_depth_m: float, roll_rad: float = 0.0) -> np.ndarray:
+    """The TCP pose that puts the measured terminal on the hole's axis with its tip
+    ``tip_depth_m`` past the mouth (negative: before it), its axis along the hole's.
+
+    Of the turns about the hole axis that do so, the one with the TCP's z nearest straight
+    down (the grasp's way of holding), then turned by ``roll_rad`` about the axis.
+
+    Args:
+        hole: (4, 4) Q_h, origin at the mouth, x into the hole.
+        wire_in_tcp: (4, 4) ^{ee}T_w, origin at the tip, x along the terminal towards it.
+    """
+    x = hole[:3, 0]
+    tip = hole[:3, 3] + x * tip_depth_m
+    inverse = np.linalg.inv(wire_in_tcp)
+    seed = hole[:3, 1]
+    best, best_down = None, -2.0
+    for k in range(72):
+        angle = 2.0 * math.pi * k / 72
+        y = math.cos(angle) * seed + math.sin(angle) * np.cross(x, seed)
+        tcp = _frame(x, y, tip) @ inverse
+        if -tcp[2, 2] > best_down:
+            best, best_down = angle, -tcp[2, 2]
+    assert best is not None
+    angle = best + roll_rad
+    y = math.cos(angle) * seed + math.sin(angle) * np.cross(x, seed)
+    return _frame(x, y, tip) @ inverse
+
+
+def tip_depth(hole: np.ndarray, tcp: np.ndarray, wire_in_tcp: np.ndarray) -> float:
+    """How far past the mouth the terminal's tip is, along the hole axis, for a TCP pose."""
+    tip = (tcp @ wire_in_tcp)[:3, 3]
+    return float(hole[:3, 0] @ (tip - hole[:3, 3]))
+
+
+class _HoleSkill(MotionSkill):
+    """What insertion and the pull test share: the hole, the measured wire, sensing."""
+
+    def hole_pose(self, terminal: str) -> np.ndarray:
+        known = getattr(self.backend, "named_poses", dict)()
+        if terminal not in known:
+            names = ", ".join(sorted(n for n in known if "." in n and not n.endswith(".ferrule"))) or "none"
+            raise SkillFailure(f"no terminal named '{terminal}' in this scene (terminals: {names})")
+        return known[terminal].matrix()
+
+    def wire_matrix(self, wire_in_gripper: Any) -> np.ndarray:
+        if isinstance(wire_in_gripper, Pose):
+            return wire_in_gripper.matrix()
+        matrix = np.asarray(wire_in_gripper, dtype=float)
+        if matrix.shape != (4, 4):
+            raise SkillFailure("wire_in_gripper: expected correct_pose's measured pose of the wire in the gripper")
+        return matrix
+
+    def measured_tcp(self) -> np.ndarray:
+        """The TCP where the encoders say it is."""
+        return self.motion.frame_pose(self.backend.joint_state().positions_rad)
+
+    def wrist_force_world(self) -> np.ndarray:
+        """The wrist F/T's force (what the world exerts on the tool), world frame, N."""
+        hand = self.motion.frame_pose(self.backend.joint_state().positions_rad, frame="panda_hand")
+        return hand[:3, :3] @ np.asarray(self.backend.wrist_wrench().force_n, dtype=float)
+
+    def check_tactile(self, frame: Any, what: str) -> None:
+        if not frame.valid or not np.all(np.isfinite(frame.taxels_n)):
+            raise SkillFailure(f"tactile sensor: no valid frame (NaN or marked invalid) during {what}: stopped")
+        silent_s = self.clock.now_s - frame.time_s
+        if silent_s > STALE_TACTILE_S:
+            raise SkillFailure(f"tactile sensor: nothing new for {silent_s:.2f} s during {what}: stopped")
+
+
+_GAINS = Gains()
+
+
+class InsertWire(_HoleSkill):
+    """Insert the held terminal into a hole: closed loop on the tactile force (ch. 4) or open
+    loop with the force as a collision monitor (§2.5.5)."""
+
+    NAME = "insert_wire"
+    PARAMS = (
+        Param("terminal", "str", REQUIRED, "the terminal hole (a scene name: X1.1, ...)"),
+        Param(
+            "mode",
+            "str",
+            "closed_loop",
+            "closed_loop (thesis ch. 4) or open_loop (§2.5.5)",
+            choices=("closed_loop", "open_loop"),
+        ),
+        Param("wire_in_gripper", "any", "{wire_in_gripper}", "correct_pose's ^{ee}T_w"),
+        Param(
+            "depth_m",
+            "float",
+            0.0115,
+            "tip depth to reach past the mouth (clamp line 9 mm, bottom 12 mm)",
+            minimum=0.0,
+            maximum=0.05,
+        ),
+        Param("standoff_m", "float", 0.01, "start with the tip this far before the mouth", minimum=0.002, maximum=0.05),
+        Param("roll_deg", "float", 0.0, "turn of the hand about the hole axis", minimum=-90.0, maximum=90.0),
+        Param("speed_m_s", "float", 0.005, "open loop: push speed along the hole axis", minimum=0.0005, maximum=0.05),
+        Param("timeout_s", "float", 20.0, "give up after this long pushing", minimum=0.5),
+        Param("max_force_n", "float", 6.0, "a force beyond this is a collision: stop", minimum=0.5, maximum=50.0),
+        Param("stall_s", "float", 2.0, "pushed back without progress this long: a collision", minimum=0.1),
+        Param(
+            "buckle_m",
+            "float",
+            0.004,
+            "tool travel under a lateral load while the tip does not follow: buckling",
+            minimum=0.0005,
+        ),
+        Param("f_r", "float", _GAINS.f_r, "f_r*, equilibrium contact force along the hole axis, N", minimum=0.0),
+        Param(
+            "delta_p",
+            "float",
+            0.0,
+            "Δ_p*, tool-to-hole distance when done, m (0: from depth_m and the "
+            "measured protrusion; the thesis' 0.015 fits its grasp)",
+            minimum=0.0,
+        ),
+        Param("delta_a", "float", _GAINS.delta_a, "Δ_a, the largest forward step per period, m", minimum=1e-6),
+        Param("k_f", "float", _GAINS.k_f, "k_f, lateral force slows the forward step, 1/N²", minimum=0.0),
+        Param("beta", "float", _GAINS.beta, "β of eq. 4.2, 1/m", minimum=1.0),
+        Param("k_rp", "float", _GAINS.k_rp, "spring-backward P gain, m/N", minimum=0.0),
+        Param("k_ri", "float", _GAINS.k_ri, "spring-backward I gain, m/(N·s)", minimum=0.0),
+        Param("k_yp", "float", _GAINS.k_yp, "rotation about ȳ_h, P gain, rad/N", minimum=0.0),
+        Param("k_yi", "float", _GAINS.k_yi, "rotation about ȳ_h, I gain, rad/(N·s)", minimum=0.0),
+        Param("k_zp", "float", _GAINS.k_zp, "rotation about z̄_h, P gain, rad/N", minimum=0.0),
+        Param("k_zi", "float", _GAINS.k_zi, "rotation about z̄_h, I gain, rad/(N·s)", minimum=0.0),
+        Param("window_s", "float", _GAINS.window_s, "Δ_t, the integrals' window, s", minimum=0.01),
+        Param("ball_rho", "float", _GAINS.ball_rho, "ε_ρr, N", minimum=0.0),
+        Param("ball_theta", "float", _GAINS.ball_theta, "ε_θy = ε_θz, N", minimum=0.0),
+        Param("ball_d", "float", _GAINS.ball_d, "ε_d, m", minimum=0.0),
+        Param("weights", "str", "", "force RNN weights (default: the shipped ones)"),
+        Param("out", "key", "insertion", "key written with what the insertion measured", writes=True),
+    )
+
+    def load(self) -> None:
+        from .learning.force_regressor import load_rnn
+
+        if "weights" not in self._dynamic:
+            load_rnn(self.params.get("weights") or None)
+
+    def run(
+        self,
+        terminal: str,
+        mode: str,
+        wire_in_gripper: Any,
+        depth_m: float,
+        standoff_m: float,
+        roll_deg: float,
+        speed_m_s: float,
+        timeout_s: float,
+        max_force_n: float,
+        stall_s: float,
+        buckle_m: float,
+        weights: str,
+        out: str,
+        **gains: float,
+    ) -> Iterator[None]:
+        from wiring_bt.motion.kinematics import Unreachable
+
+        from .learning.force_regressor import ForceEstimator, load_rnn
+
+        hole = self.hole_pose(terminal)
+        wire = self.wire_matrix(wire_in_gripper)
+        start = aligned_tcp(hole, wire, -standoff_m, math.radians(roll_deg))
+        goal = aligned_tcp(hole, wire, depth_m, math.radians(roll_deg))
+        clear = start.copy()
+        clear[:3, 3] -= hole[:3, 0] * 0.03
+        try:
+            yield from self.follow(self.motion.move_to_pose(clear))
+            yield from self.follow(self.motion.move_linear(start, speed_m_s=0.03))
+        except Unreachable as exc:
+            raise SkillFailure(f"cannot reach terminal {terminal}: {exc.reason}") from None
+        yield from self.sleep(TARE_SETTLE_S)
+        estimator = ForceEstimator(*load_rnn(weights or None))
+        tare = self.backend.tactile()
+        self.check_tactile(tare, f"the approach to {terminal}")
+        estimator.tare(tare.taxels_n)  # thesis §4.3.1: read only what the contact adds
+        if gains["delta_p"] <= 0:
+            gains["delta_p"] = float(np.linalg.norm(hole[:3, 3] - goal[:3, 3]))
+        controller = InsertionController(hole, Gains(**gains, period_s=self.clock.period_s))
+        began_s = self.clock.now_s
+        servo = self.motion.servo()
+        target = start.copy()
+        peak_n, best_depth, best_since = 0.0, -standoff_m, began_s
+        loaded_from: float | None = None  # tool depth where the latest lateral load began
+        result = "timeout"
+        step = None
+        ticks = 0
+        try:
+            while True:
+                yield
+                frame = self.backend.tactile()
+                self.check_tactile(frame, f"insertion into {terminal}")
+                estimator.feed(frame.taxels_n, frame.time_s)
+                force = estimator.force_n
+                peak_n = max(peak_n, float(np.linalg.norm(force)))
+                tool = self.measured_tcp()
+                depth = tip_depth(hole, tool, wire)
+                if depth > best_depth + 0.0002:
+                    best_depth, best_since = depth, self.clock.now_s
+                if np.linalg.norm(force) > max_force_n:
+                    result = f"collision: {np.linalg.norm(force):.1f} N on the wire (more than {max_force_n:g} N)"
+                    break
+                ticks += 1
+                if ticks % TRACE_EVERY == 0:
+                    self.context.events.emit(
+                        "insert.trace",
+                        level="debug",
+                        node_path=self.node_path,
+                        depth_mm=round(1000 * depth, 2),
+                        force_n=[round(float(v), 2) for v in force],
+                        errors=None if step is None else [round(float(v), 4) for v in step.errors],
+                        theta=None if step is None else [round(float(step.theta_y), 5), round(float(step.theta_z), 5)],
+                    )
+                if mode == "closed_loop":
+                    step = controller.step(force, target)
+                    if step.done:
+                        result = "done"
+                        break
+                    target = step.target
+                else:
+                    advance = min(speed_m_s * self.clock.period_s, max(0.0, depth_m - tip_depth(hole, target, wire)))
+                    target = target.copy()
+                    target[:3, 3] += hole[:3, 0] * advance
+                    if advance <= 0 and depth >= depth_m - 0.0005:
+                        result = "done"
+                        break
+                lateral = math.hypot(
+                    float(force @ (tool[:3, :3].T @ hole[:3, 1])), float(force @ (tool[:3, :3].T @ hole[:3, 2]))
+                )
+                tool_depth = tip_depth(hole, target, wire)
+                if lateral > 2 * _GAINS.ball_theta:
+                    loaded_from = tool_depth if loaded_from is None else loaded_from
+                    if tool_depth - loaded_from > buckle_m and depth - best_depth < 0.0005:
+                        result = (
+                            f"buckling: the tool went {1000 * (tool_depth - loaded_from):.1f} mm on under "
+                            f"{lateral:.1f} N across the hole while the tip did not follow"
+                        )
+                        break
+                else:
+                    loaded_from = None
+                if self.clock.now_s - best_since > stall_s:
+                    axial = float(hole[:3, 0] @ (tool[:3, :3] @ force))
+                    result = (
+                        f"collision: stalled {1000 * (depth_m - depth):.1f} mm short of depth for "
+                        f"{stall_s:g} s, {abs(axial):.1f} N against the push"
+                    )
+                    break
+                if self.clock.now_s - began_s > timeout_s:
+                    result = f"timeout: {timeout_s:g} s, the tip {1000 * depth:.1f} mm in of {1000 * depth_m:.1f}"
+                    break
+                try:
+                    servo.track(target)
+                except Exception as exc:  # ServoRefused: the controller asked for a step the arm cannot keep
+                    result = f"the servo refused the controller's step: {getattr(exc, 'reason', exc)}"
+                    break
+        except SkillFailure:
+            yield from self._back_off(servo, start)
+            raise
+        tool = self.measured_tcp()
+        depth = tip_depth(hole, tool, wire)
+        row = {
+            "insertion_mode": mode,
+            "depth_mm": round(1000 * depth, 2),
+            "insert_s": round(self.clock.now_s - began_s, 2),
+            "peak_force_n": round(peak_n, 2),
+        }
+        self.context.events.emit(
+            "insert.result",
+            node_path=self.node_path,
+            terminal=terminal,
+            result=result,
+            row=row,
+            errors=None if step is None else [round(float(v), 4) for v in step.errors],
+        )
+        if result != "done":
+            yield from self._back_off(servo, start)
+            raise SkillFailure(f"insertion into {terminal}: {result}")
+        yield from self._settle(servo)
+        self.context.blackboard.set(
+            out,
+            {
+                "terminal": terminal,
+                "depth_m": depth,
+                "mode": mode,
+                "hole": Pose.from_matrix(hole),
+                "wire_in_gripper": Pose.from_matrix(wire),
+            },
+        )
+
+    def _settle(self, servo: Any) -> Iterator[None]:
+        for _ in range(50):
+            if servo.settled():
+                return
+            yield
+
+    def _back_off(self, servo: Any, start: np.ndarray) -> Iterator[None]:
+        """A controlled stop, then straight back out to where the push began."""
+        yield from self.follow(servo.stop())
+        yield from self.follow(self.motion.move_linear(start, speed_m_s=BACK_OFF_SPEED_M_S))
+
+
+class VerifyConnection(_HoleSkill, GripperSkill):
+    """Pull test: pull the held wire back gently; a clamped ferrule holds (the wrist feels the
+    pull), a loose one comes along. Passed: let go and retreat. Failed: still held, backed out."""
+
+    NAME = "verify_connection"
+    PARAMS = (
+        Param("insertion", "any", "{insertion}", "insert_wire's output"),
+        Param(
+            "pull_n",
+            "float",
+            2.0,
+            "the pull that passes: well below the clamp's hold (tens of N), above "
+            "what a loose ferrule resists (~0), below what the grip holds (~5 N at 3 N)",
+            minimum=0.2,
+        ),
+        Param("pull_m", "float", 0.003, "pull back at most this far", minimum=0.0005, maximum=0.02),
+        Param("speed_m_s", "float", 0.002, "pull speed", minimum=0.0005, maximum=0.02),
+        Param("retreat_m", "float", 0.05, "after letting go, back out along the hole axis this far", minimum=0.0),
+        Param("width_m", "float", 0.02, "opening to let go", minimum=0.005, maximum=0.075),
+        Param("out", "key", "pull_test", "key written with the pull test's figures", writes=True),
+    )
+
+    def run(
+        self, insertion: Any, pull_n: float, pull_m: float, speed_m_s: float, retreat_m: float, width_m: float, out: str
+    ) -> Iterator[None]:
+        if not isinstance(insertion, dict) or "hole" not in insertion:
+            raise SkillFailure("insertion: expected insert_wire's output")
+        hole = insertion["hole"].matrix()
+        axis = hole[:3, 0]
+        yield from self.sleep(TARE_SETTLE_S)
+        bias = self.wrist_force_world()
+        start = self.tcp_now()
+        servo = self.motion.servo()
+        pulled_m, force_n, peak_n = 0.0, 0.0, 0.0
+        ticks = math.ceil(pull_m / (speed_m_s * self.clock.period_s))
+        for k in range(1, ticks + 1):
+            target = start.copy()
+            target[:3, 3] -= axis * min(pull_m, speed_m_s * self.clock.period_s * k)
+            servo.track(target)
+            yield
+            # The world pulls the tool back into the hole while the clamp holds.
+            force_n = float((self.wrist_force_world() - bias) @ axis)
+            peak_n = max(peak_n, force_n)
+            pulled_m = float(axis @ (start[:3, 3] - self.measured_tcp()[:3, 3]))
+            if force_n >= pull_n:
+                break
+        yield from self.follow(servo.stop())
+        passed = peak_n >= pull_n
+        figures = {"pull_n": round(peak_n, 2), "pull_mm": round(1000 * pulled_m, 2), "passed": passed}
+        self.context.events.emit(
+            "pull.tested",
+            node_path=self.node_path,
+            terminal=insertion.get("terminal"),
+            row={"pull_force_n": figures["pull_n"], "pull_mm": figures["pull_mm"]},
+            **figures,
+        )
+        self.context.blackboard.set(out, figures)
+        if not passed:
+            back = start.copy()
+            back[:3, 3] -= axis * 0.02
+            yield from self.follow(self.motion.move_linear(back, speed_m_s=0.01))
+            raise SkillFailure(
+                f"pull test: the wire came out with the fingers ({1000 * pulled_m:.1f} mm pulled, at most "
+                f"{peak_n:.2f} N of {pull_n:g} N): not clamped"
+            )
+        self.backend.command_gripper(width_m, 20.0)
+        yield from self.wait_for_fingers()
+        here = self.tcp_now()
+        back = here.copy()
+        back[:3, 3] -= axis * retreat_m
+        yield from self.follow(self.motion.move_linear(back, speed_m_s=0.03))
