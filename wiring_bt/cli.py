@@ -164,11 +164,39 @@ def _cmd_run(args: argparse.Namespace) -> int:
     )
     if summary.get("reason"):
         line += f"\n  reason: {summary['reason']}"
+    if summary.get("connections") and not args.quiet:
+        print(connection_table(summary["connections"]))
     print(line)
     print(f"  record: {display_path(result.run_dir)}")
     if result.exit_code == EXIT_USAGE:
         print(f"wiring-bt: error: {summary.get('reason')}", file=sys.stderr)
     return result.exit_code
+
+
+_TABLE_COLUMNS = (
+    ("wire", "wire", "{}"),
+    ("terminal", "terminal", "{}"),
+    ("status", "status", "{}"),
+    ("tries", "attempts", "{}"),
+    ("mode", "insertion_mode", "{}"),
+    ("depth mm", "depth_mm", "{:.1f}"),
+    ("pull N", "pull_force_n", "{:.1f}"),
+    ("pull mm", "pull_mm", "{:.2f}"),
+    ("robot s", "robot_s", "{:.1f}"),
+)
+
+
+def connection_table(rows: list[dict]) -> str:
+    """The summary's connections as a fixed-width table, the failure reasons below it."""
+    cells = [[title for title, _, _ in _TABLE_COLUMNS]]
+    for row in rows:
+        cells.append(["-" if row.get(key) is None else form.format(row[key]) for _, key, form in _TABLE_COLUMNS])
+    widths = [max(len(r[i]) for r in cells) for i in range(len(_TABLE_COLUMNS))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in cells]
+    for row in rows:
+        if row.get("failure_reason"):
+            lines.append(f"  {row.get('wire', row.get('item', '?'))}: {row['failure_reason']}")
+    return "\n".join(lines)
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:

@@ -57,6 +57,7 @@ class Retry(InRun, py_trees.decorators.Retry):
         if self.as_key:
             self.context.blackboard.set(self.as_key, attempt)
         self.context.scope.set(self, attempt=attempt)
+        self.context.events.emit("retry.attempt", node_path=self.node_path, attempt=attempt, level="debug")
 
     def terminate(self, new_status: Status) -> None:
         if new_status != Status.SUCCESS:  # a try that succeeded stays in scope for the rest of its item

@@ -35,7 +35,13 @@ CONSOLE_EVENTS = frozenset(
         "retry.attempt_failed",
         "for_each.item",
         "log.message",
-        "skill.start",
+        # What each skill measured, one line per result (DESIGN §9).
+        "detect.terminal",
+        "grasp.classified",
+        "correct.measured",
+        "insert.result",
+        "pull.tested",
+        "place.released",
     }
 )
 
@@ -108,6 +114,8 @@ class EventLog:
         self.failures_total = 0
         self.tables: dict[str, list[dict[str, Any]]] = {}  # summary tables (connections, ...)
         self._tries: dict[str, dict[str, int]] = {}  # for_each path -> retry path -> its tries
+        self._rows: dict[str, dict[str, Any]] = {}  # for_each path -> skills' figures for its row
+        self._item_started: dict[str, float] = {}  # for_each path -> robot time its item began
         self._wall0 = time.perf_counter()
         self._file = path.open("w", encoding="utf-8", buffering=1)  # a reused --out starts afresh
         self._log = structlog.wrap_logger(
@@ -148,8 +156,10 @@ class EventLog:
                     "sim_time_s": round(self.clock.now_s, 6),
                 }
             )
-        elif event in ("for_each.item", "retry.attempt_failed", "for_each.outcome"):
+        elif event in ("for_each.item", "retry.attempt", "retry.attempt_failed", "for_each.outcome"):
             self._tabulate(event, fields)
+        if isinstance(fields.get("row"), Mapping):  # a skill's figures for its item's row
+            self._add_to_row(str(fields.get("node_path") or ""), fields["row"])
         elif event == "node.absorbed":  # an inverter made these failures a success: none of the run's
             self._withdraw(f"{fields.get('node_path')}/", round(self.clock.now_s, 6))
         getattr(self._log, level if level in ("debug", "info", "warning", "error") else "info")(event, **fields)
@@ -161,16 +171,32 @@ class EventLog:
         path = fields.get("node_path") or ""
         if event == "for_each.item":
             self._tries[path] = {}
-        elif event == "retry.attempt_failed":
+            self._rows[path] = {}
+            self._item_started[path] = self.clock.now_s
+        elif event in ("retry.attempt", "retry.attempt_failed"):
+            tried = int(fields.get("attempt", 0)) + (event == "retry.attempt_failed")
             for loop, tries in self._tries.items():
                 if path.startswith(f"{loop}/"):
-                    tries[path] = int(fields.get("attempt", 0)) + 1
+                    tries[path] = max(tries.get(path, 0), tried)
         elif fields.get("report"):
             item = fields.get("item")
             row = dict(item) if isinstance(item, Mapping) else {"item": item}
             tries = max(self._tries.get(path, {}).values(), default=1) if fields.get("tried") else 0
             row.update(status=fields.get("status"), attempts=tries, failure_reason=fields.get("reason"))
+            stages = self._tries.get(path, {})
+            if stages:  # tries per retry below the loop, by the retry's name
+                row["attempts_by_stage"] = {stage.rsplit("/", 1)[-1]: n for stage, n in stages.items()}
+            row.update(self._rows.get(path, {}))
+            if path in self._item_started:
+                row["robot_s"] = round(self.clock.now_s - self._item_started[path], 3)
             self.tables.setdefault(str(fields["report"]), []).append(row)
+
+    def _add_to_row(self, path: str, figures: Mapping[str, Any]) -> None:
+        """Merge a skill's figures into the row of every loop item it runs under (the latest
+        value of a figure wins: a retried insertion reports the try that ended it)."""
+        for loop, row in self._rows.items():
+            if path.startswith(f"{loop}/"):
+                row.update(figures)
 
     def _withdraw(self, below: str, now_s: float) -> None:
         """Drop this tick's failures of nodes under ``below`` (they sit at the list's end)."""
