@@ -2,9 +2,14 @@
 #   wiring-bt run trees/switchgear.yaml
 # For each wire: detect its terminal from several hand-camera views, grasp it and verify the
 # grasp by touch, inside a retry (a bad grasp is undone and the terminal detected again,
-# with more views); then measure it in the gripper with the side camera (correct_pose).
-# Insertion comes with its own issue; until then each connection ends by putting the wire
-# back on the rack where it was grasped.
+# with more views). Then, inside a second retry: measure the wire in the gripper with the
+# side camera (correct_pose), insert it under tactile closed-loop control (insert_wire) and
+# pull-test it (verify_connection), which lets go only of a wire its clamp holds.
+# A failed insertion backs out by itself; the retry measures the wire again and inserts
+# again, keeping the grasp: whatever stopped the push (a jam, a ferrule short of the clamp,
+# a wire that slid in the fingers) leaves the wire in the fingers, and a new measurement is
+# what a changed grasp needs. When every try failed, the wire goes back on the rack where it
+# was grasped and the connection fails with the insertion's reason.
 version: 1
 name: switchgear
 description: Wire every connection of the netlist, one wire at a time.
@@ -39,8 +44,20 @@ subtrees:
                   - detect_terminal: {wire: "{connection.wire}", views: 12, attempt: "{attempt}", out: terminal_pose}
                   - grasp_wire: {pose: "{terminal_pose}", out: grasp_pose}
                   - verify_grasp: {}
-        - correct_pose: {}
-        - subtree: put_back
+        - selector:
+            name: wire it or put it back
+            children:
+              - retry:
+                  name: insert until held
+                  attempts: 3
+                  as: insert_attempt
+                  child:
+                    sequence:
+                      children:
+                        - correct_pose: {}
+                        - insert_wire: {terminal: "{connection.terminal}", mode: closed_loop}
+                        - verify_connection: {}
+              - force_failure: {child: {subtree: put_back}}
   put_back:
     # Down where it was grasped, 3 mm above, and let go: place_wire checks by its own
     # sensing that the arm got there and that the wire left the fingers.
