@@ -501,8 +501,10 @@ class PyBulletBackend:
         for c in self._pad_contacts(self.pad_link):
             position = rotation.T @ (np.array(c[5]) - origin)
             # Normal c[7] points from B (the object) to A (the pad): the force on the pad
-            # is along +normal; friction acts on the pad along -direction × force.
-            tangential = -(np.array(c[11]) * c[10] + np.array(c[13]) * c[12])
+            # is along +normal; friction acts on the pad along +direction × force and on
+            # the object along -direction × force (measured: a block pushed along the pad's
+            # +x and held by it loads the pad along +x).
+            tangential = np.array(c[11]) * c[10] + np.array(c[13]) * c[12]
             shear = rotation.T @ tangential
             by_body.setdefault(c[2], []).append((position, float(c[9]), np.array([shear[0], shear[2]])))
         clamped = {c[2] for c in self._pad_contacts(self.right_pad_link)}

@@ -154,9 +154,18 @@ def line_contacts(
 
 
 def taxel_pattern(spec: TactileSpec, contacts: list[PadContact]) -> np.ndarray:
-    """The ideal (noise-free, offset-free) 16 taxel loads, N, for the given contacts."""
+    """The ideal (noise-free, offset-free) 16 taxel loads, N, for the given contacts.
+
+    Each contact's normal load is spread by the layer's kernel. The contacts' total shear
+    drags the layer under the whole footprint: load moves towards where the shear points,
+    in proportion to each taxel's distance ahead of the footprint's load centroid. (Taken
+    contact by contact, the drag of a wire lying across the whole pad would cancel between
+    its neighbouring bits, and an axial pull on a held wire, which the real sensor reads,
+    thesis §4.3, would leave no trace.)
+    """
     centres = spec.taxel_centres()
-    loads = np.zeros(len(centres))
+    normal = np.zeros(len(centres))
+    total_n, moment, shear = 0.0, np.zeros(2), np.zeros(2)
     for contact in contacts:
         if contact.normal_n <= 0.0:
             continue
@@ -165,12 +174,15 @@ def taxel_pattern(spec: TactileSpec, contacts: list[PadContact]) -> np.ndarray:
         total = weights.sum()
         if total < 1e-12:
             continue  # the contact is far outside the pad
-        weights /= total
-        loads += contact.normal_n * weights
-        # Shear drags the layer: more load ahead (delta · shear > 0), less behind.
-        drag = (delta @ contact.shear_n) / spec.spread_m
-        loads += spec.shear_gain * drag * weights
-    return loads
+        normal += contact.normal_n * weights / total
+        total_n += contact.normal_n
+        moment += contact.normal_n * np.asarray(contact.position_m, dtype=float)
+        shear += np.asarray(contact.shear_n, dtype=float)
+    if total_n <= 0.0:
+        return normal
+    # Shear drags the layer: more load ahead of the footprint (delta · shear > 0), less behind.
+    drag = ((centres - moment / total_n) @ shear) / spec.spread_m
+    return normal + spec.shear_gain * drag * normal / total_n
 
 
 class TactileSensor:

@@ -168,7 +168,7 @@ def test_a_grasp_straddling_the_ferrules_root_feels_different_from_a_good_one(wo
     (good_tip, good_root), (short_tip, short_root) = halves(0.040), halves(0.015)
     # The whole line bears in a good grasp; straddling, the ferrule's half bears most.
     assert 0.8 < good_root / good_tip < 1.25
-    assert short_root / short_tip < 0.7
+    assert short_root / short_tip < 0.7, (good_root / good_tip, short_root / short_tip)
     assert short_tip + short_root == pytest.approx(good_tip + good_root, rel=0.25)  # the same grip
 
 
@@ -470,3 +470,19 @@ def test_a_scene_file_is_validated_like_a_tree_file(tmp_path) -> None:
     good = tmp_path / "mine.yaml"
     good.write_text(text)
     assert load_scene_file(good)["name"] == "switchgear"
+
+
+def test_shear_along_a_wire_across_the_whole_pad_shows_on_the_taxels() -> None:
+    # A wire lying across the pad along x, pulled along its axis (as an insertion's push
+    # loads a held wire): the pattern tilts towards the pull, as much for a line as for a
+    # point; pushed the other way, the other way. Without shear, symmetric.
+    spec = TactileSpec()
+    x = np.arange(-0.012, 0.012, spec.line_step_m) + spec.line_step_m / 2
+    line = np.column_stack([x, -np.full_like(x, 0.0013), np.zeros_like(x)])
+    radii = np.full_like(x, 0.0013)
+    for pull, sign in ((np.array([2.0, 0.0]), 1.0), (np.array([-2.0, 0.0]), -1.0)):
+        contacts = line_contacts(spec, line, radii, 3.0, pull)
+        assert sign * _asymmetry(taxel_pattern(spec, contacts)) > 0.3
+    assert abs(_asymmetry(taxel_pattern(spec, line_contacts(spec, line, radii, 3.0, np.zeros(2))))) < 1e-9
+    # The shear moves load but adds none: the pad still reads the normal force.
+    assert taxel_pattern(spec, line_contacts(spec, line, radii, 3.0, np.array([2.0, 0.0]))).sum() == pytest.approx(3.0)
