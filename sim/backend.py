@@ -37,7 +37,7 @@ from wiring_bt.robot import panda_urdf
 
 from .camera import CameraSpec, MountedCamera, black_frame, look_at
 from .faults import APPROACH_LIFT_M, ApproachError, FaultEffects, check_plan
-from .grasp import Grasp, apply_snag, held_link, set_pad_friction
+from .grasp import SNAG_MIN_SPEED_M_S, Grasp, apply_snag, held_link, set_pad_friction
 from .poses import link_com_pose, matrix
 from .scene import Draw, Scene, build_scene, load_scene_file, rot_x, transform
 from .tactile import PadContact, TactileSensor, TactileSpec, line_contacts
@@ -421,8 +421,12 @@ class PyBulletBackend:
         normal += sum(c[9] for c in self._pad_contacts(self.right_pad_link) if c[2] == wire.body)
         c, robot = self.client, self.robot.body
         pad_velocity = np.array(p.getLinkState(robot, self.pad_link, computeLinkVelocity=True, physicsClientId=c)[6])
-        hand = p.getLinkState(robot, self.wrist_joint, computeLinkVelocity=True, physicsClientId=c)
-        apply_snag(c, grasp, wire, pad, pad_velocity, normal, float(np.linalg.norm(hand[6])))
+        if grasp.slip_fault.get("during", "transport") == "insertion":
+            acting = self._in_contact_zone  # the ferrule near a mouth: being pushed in
+        else:
+            hand = p.getLinkState(robot, self.wrist_joint, computeLinkVelocity=True, physicsClientId=c)
+            acting = float(np.linalg.norm(hand[6])) >= SNAG_MIN_SPEED_M_S  # carried: the hand moves
+        apply_snag(c, grasp, wire, pad, pad_velocity, normal, acting)
         if not grasp.sliding():
             self.effects.acted(grasp.slip_fault, f"{grasp.wire} slid {1000 * grasp.slid_m:.1f} mm in the fingers")
             grasp.slip_fault = None
@@ -529,7 +533,7 @@ class PyBulletBackend:
         return contacts
 
     def tactile(self) -> TactileFrame:
-        fault = self.effects.tactile_dropout(self.grasped_wire, self._time_s)
+        fault = self.effects.tactile_dropout(self.grasped_wire, self._time_s, self._in_contact_zone)
         if fault is not None:
             mode = fault.get("mode", "silent")
             self.effects.acted(

@@ -31,6 +31,7 @@ from wiring_bt.faults import Fault, FaultPlan, Scope
 DISPLACED_MM = 15.0
 MISALIGNED_MM = 2.0
 SLIP_MM = 8.0
+BENT_DEG = 35.0  # wire_bent default: each curve of the free end turns the wire this much
 UNREACHABLE_M = 0.9  # beyond the Panda's 0.855 m reach
 # bad_grasp: how far off the fingers land. short: 28 mm towards the tip (the pads straddle
 # the ferrule's root, 15 mm from it); long: 18 mm back (61 mm, the fingers' ±10.5 mm still
@@ -101,6 +102,8 @@ def check_plan(plan: FaultPlan, config: dict[str, Any]) -> None:
                 raise UserError(
                     f"--inject {fault}: target={target} moves a {target}; limit it with {target}=, not {other}="
                 )
+        if fault.get("during") == "insertion" and not names["terminal"]:
+            raise UserError(f"--inject {fault}: scene '{scene}' has no terminals: nothing is inserted there")
         for kind in ("wire", "terminal"):
             value = fault.get(kind)
             if value is not None and value not in names[kind]:
@@ -158,12 +161,13 @@ class FaultEffects:
                 self.acted(fault, f"put {name} {UNREACHABLE_M:g} m further out, beyond the arm's reach")
         return moved
 
-    def wire_shape(self, name: str) -> str:
+    def wire_shape(self, name: str) -> tuple[str, float]:
+        """Wire ``name``'s free-end shape and the bend of each of its curves, rad."""
         for fault in self.plan.active("wire_bent", wire=name):
-            shape = fault.get("shape", "c1")
-            self.acted(fault, f"bent {name}'s free end ({shape})")
-            return shape
-        return "straight"
+            shape, deg = fault.get("shape", "c1"), fault.get("deg", BENT_DEG)
+            self.acted(fault, f"bent {name}'s free end ({shape}, {deg:g}°)")
+            return shape, math.radians(deg)
+        return "straight", 0.0
 
     def terminal_pose(self, name: str, true: np.ndarray, rot_z: Any) -> np.ndarray:
         """Where terminal ``name``'s hole really is after its scene-time faults."""
@@ -173,11 +177,19 @@ class FaultEffects:
             moved[:3, 3] += moved[:3, :3] @ np.array([0.0, mm / 1000, 0.0])
             moved[:3, :3] = moved[:3, :3] @ rot_z(math.radians(deg))
             self.acted(fault, f"moved hole {name} by {mm:g} mm, turned {deg:g}°", terminal=name)
+        return moved
+
+    def terminal_out_of_reach(self, name: str) -> np.ndarray:
+        """``unreachable_target:target=terminal``: the offset that puts terminal ``name``
+        beyond the arm's reach. The cell model moves with it (a rail mounted where the arm
+        cannot get): the nominal pose a tree knows and the true one alike, so the skill
+        finds out by planning, before anything moves."""
+        offset = np.zeros(3)
         for fault in self.plan.active("unreachable_target", terminal=name):
             if fault.get("target") == "terminal":
-                moved[:3, 3] += np.array([0.0, UNREACHABLE_M, 0.0])
+                offset += np.array([0.0, UNREACHABLE_M, 0.0])
                 self.acted(fault, f"put {name} {UNREACHABLE_M:g} m away, beyond the arm's reach", terminal=name)
-        return moved
+        return offset
 
     def rope_tangled(self) -> bool:
         for fault in self.plan.named("rope_tangle"):
@@ -211,10 +223,13 @@ class FaultEffects:
                 return fault
         return None
 
-    def tactile_dropout(self, wire: str | None, time_s: float) -> Fault | None:
-        """The dropout silencing the pad now; ``wire``: the wire in the fingers, if any."""
+    def tactile_dropout(self, wire: str | None, time_s: float, inserting: bool) -> Fault | None:
+        """The dropout silencing the pad now; ``wire``: the wire in the fingers, if any;
+        ``inserting``: its ferrule is within the contact zone of a terminal's mouth."""
         where = self.scope if wire is None else self.scope.replace(wire=wire)
         for fault in self.plan.active("tactile_dropout", where):
+            if fault.get("during", "any") == "insertion" and not inserting:
+                continue
             if time_s >= fault.get("after_s", 0.0):
                 return fault
         return None

@@ -87,14 +87,15 @@ def held_link(contacts: list[tuple[Any, ...]]) -> int:
 
 
 def apply_snag(
-    client: int, grasp: Grasp, wire: Any, pad: np.ndarray, pad_velocity: np.ndarray, normal_n: float, hand_speed: float
+    client: int, grasp: Grasp, wire: Any, pad: np.ndarray, pad_velocity: np.ndarray, normal_n: float, acting: bool
 ) -> None:
-    """One physics sub-step of ``grasp_slip``: while the arm carries the wire, its trailing
-    length catches and pulls it along its axis towards the root, just past what friction
-    holds, so that it slides through the pads at about SNAG_SLIDE_M_S; update how far it slid."""
+    """One physics sub-step of ``grasp_slip``: while it acts (``acting``: the arm carries the
+    wire, or, ``during=insertion``, pushes it in), the wire's trailing length catches and
+    pulls it along its axis towards the root, just past what friction holds, so that it
+    slides through the pads at about SNAG_SLIDE_M_S; update how far it slid."""
     link_in_pad = np.linalg.inv(pad) @ link_com_pose(client, wire.body, grasp.link)
     grasp.slid_m = float(abs(link_in_pad[0, 3] - grasp.link_in_pad[0, 3]))  # pad x: along the wire
-    if not grasp.sliding() or hand_speed < SNAG_MIN_SPEED_M_S:
+    if not grasp.sliding() or not acting:
         return
     com = link_com_pose(client, wire.body, grasp.link)
     to_root = -com[:3, 0]  # the wire's links point from the root to the tip

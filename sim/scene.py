@@ -541,8 +541,8 @@ def build_switchgear(
             true[:3, 3] += [along * spread["along_mm"] / 1000, across * spread["across_mm"] / 1000, 0.0]
             true[:3, :3] = true[:3, :3] @ rot_z(math.radians(yaw * spread["yaw_deg"]))
         true = effects.wire_root(spec.name, true)
-        shape = effects.wire_shape(spec.name)
-        rest = shape_rest_angles(spec, shape)
+        shape, bend_rad = effects.wire_shape(spec.name)
+        rest = shape_rest_angles(spec, shape, bend_rad)
         if draw.placement and shape == "straight":
             # A mild natural set: the free end curves by a few degrees in the table's plane
             # and less out of it (a real wire off its reel is never quite straight).
@@ -560,6 +560,7 @@ def build_switchgear(
     for block in range(rail["blocks"]):
         name = f"{rail['name']}.{block + 1}"
         nominal = transform(axis, first + row * block * rail["pitch"])
+        nominal[:3, 3] += effects.terminal_out_of_reach(name)
         true = effects.terminal_pose(name, _perturb(place_rng, nominal, unc["mm"], unc["deg"]), rot_z)
         body = _terminal_block(client, true, rail["hole_size"], rail["hole_depth"], rail.get("chamfer", 0.0))
         scene.terminals[name] = Terminal(name, nominal, true, body)

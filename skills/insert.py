@@ -9,8 +9,9 @@ hole's axis a little before its mouth, tares the pad, and then pushes it in:
   tool's target through the motion layer's servo. Done when every error is inside its
   ball.
 - ``open_loop`` (§2.5.5): straight along the hole axis at a constant speed, watched by the
-  same force estimate: rubbing inside the hole goes on, a push beyond ``max_force_n``
-  is a collision.
+  collision regressor (an MLP from one tactile frame to the magnitude of the force on the
+  wire, trained with the force RNN): rubbing inside the hole reads below ``collision_n``
+  and the push goes on; above it, a collision.
 
 Both fail, after backing out to where they started, with the reason: the tactile sensor
 silent or NaN (nothing is pushed blind), a force beyond ``max_force_n``, the push stalled
@@ -85,6 +86,15 @@ def tip_depth(hole: np.ndarray, tcp: np.ndarray, wire_in_tcp: np.ndarray) -> flo
     return float(hole[:3, 0] @ (tip - hole[:3, 3]))
 
 
+def _beside(weights: str | None, name: str) -> str | None:
+    """A file next to given RNN weights (the trainer writes them together); None: shipped."""
+    if not weights:
+        return None
+    from pathlib import Path
+
+    return str(Path(weights).with_name(name))
+
+
 class _HoleSkill(MotionSkill):
     """What insertion and the pull test share: the hole, the measured wire, sensing."""
 
@@ -151,6 +161,15 @@ class InsertWire(_HoleSkill):
         Param("speed_m_s", "float", 0.005, "open loop: push speed along the hole axis", minimum=0.0005, maximum=0.05),
         Param("timeout_s", "float", 20.0, "give up after this long pushing", minimum=0.5),
         Param("max_force_n", "float", 6.0, "a force beyond this is a collision: stop", minimum=0.5, maximum=50.0),
+        Param(
+            "collision_n",
+            "float",
+            1.5,
+            "open loop: the collision regressor's reading above which the push is a collision "
+            "(rubbing inside the hole reads below it)",
+            minimum=0.1,
+            maximum=50.0,
+        ),
         Param("stall_s", "float", 2.0, "pushed back without progress this long: a collision", minimum=0.1),
         Param(
             "buckle_m",
@@ -186,10 +205,11 @@ class InsertWire(_HoleSkill):
     )
 
     def load(self) -> None:
-        from .learning.force_regressor import load_rnn
+        from .learning.force_regressor import load_collision, load_rnn
 
         if "weights" not in self._dynamic:
             load_rnn(self.params.get("weights") or None)
+            load_collision(_beside(self.params.get("weights"), "collision_mlp.pt"))
 
     def run(
         self,
@@ -202,6 +222,7 @@ class InsertWire(_HoleSkill):
         speed_m_s: float,
         timeout_s: float,
         max_force_n: float,
+        collision_n: float,
         stall_s: float,
         buckle_m: float,
         weights: str,
@@ -210,7 +231,7 @@ class InsertWire(_HoleSkill):
     ) -> Iterator[None]:
         from wiring_bt.motion.kinematics import Unreachable
 
-        from .learning.force_regressor import ForceEstimator, load_rnn
+        from .learning.force_regressor import ForceEstimator, load_collision, load_rnn, predict
 
         hole = self.hole_pose(terminal)
         wire = self.wire_matrix(wire_in_gripper)
@@ -225,6 +246,7 @@ class InsertWire(_HoleSkill):
             raise SkillFailure(f"cannot reach terminal {terminal}: {exc.reason}") from None
         yield from self.sleep(TARE_SETTLE_S)
         estimator = ForceEstimator(*load_rnn(weights or None))
+        collision_model = load_collision(_beside(weights, "collision_mlp.pt")) if mode == "open_loop" else None
         tare = self.backend.tactile()
         self.check_tactile(tare, f"the approach to {terminal}")
         estimator.tare(tare.taxels_n)  # thesis §4.3.1: read only what the contact adds
@@ -254,6 +276,14 @@ class InsertWire(_HoleSkill):
                 if np.linalg.norm(force) > max_force_n:
                     result = f"collision: {np.linalg.norm(force):.1f} N on the wire (more than {max_force_n:g} N)"
                     break
+                if collision_model is not None and estimator.fresh:
+                    magnitude = float(predict(collision_model, estimator.latest[None])[0, 0])
+                    if magnitude > collision_n:
+                        result = (
+                            f"collision: the collision regressor reads {magnitude:.1f} N "
+                            f"(more than {collision_n:g} N), the tip {1000 * depth:.1f} mm in"
+                        )
+                        break
                 ticks += 1
                 if ticks % TRACE_EVERY == 0:
                     self.context.events.emit(
@@ -262,6 +292,8 @@ class InsertWire(_HoleSkill):
                         node_path=self.node_path,
                         depth_mm=round(1000 * depth, 2),
                         force_n=[round(float(v), 2) for v in force],
+                        raw_n=[round(float(v), 2) for v in estimator.raw_n],
+                        pad_n=round(float(frame.taxels_n.sum()), 2),
                         errors=None if step is None else [round(float(v), 4) for v in step.errors],
                         theta=None if step is None else [round(float(step.theta_y), 5), round(float(step.theta_z), 5)],
                     )

@@ -82,8 +82,19 @@ FAULTS: Mapping[str, FaultDef] = MappingProxyType(
             ),
             FaultDef(
                 "grasp_slip",
-                "the wire slides in the fingers during transport",
-                (_WIRE, _ATTEMPT, FaultKey("mm", float, "how far it slides (default 8)", minimum=0.5, maximum=30.0)),
+                "the wire slides in the fingers during transport (or insertion)",
+                (
+                    _WIRE,
+                    _ATTEMPT,
+                    FaultKey("mm", float, "how far it slides (default 8)", minimum=0.5, maximum=30.0),
+                    FaultKey(
+                        "during",
+                        str,
+                        "transport (default: while the hand carries it) or insertion (while its ferrule is "
+                        "within the contact zone of a terminal's mouth)",
+                        ("transport", "insertion"),
+                    ),
+                ),
             ),
             FaultDef(
                 "detection_miss",
@@ -111,7 +122,11 @@ FAULTS: Mapping[str, FaultDef] = MappingProxyType(
             FaultDef(
                 "wire_bent",
                 "the wire's free end is bent",
-                (_WIRE, FaultKey("shape", str, "c1 single curve, c2 s-shape (default c1)", ("c1", "c2"))),
+                (
+                    _WIRE,
+                    FaultKey("shape", str, "c1 single curve, c2 s-shape (default c1)", ("c1", "c2")),
+                    FaultKey("deg", float, "how far each curve turns the wire (default 35)", minimum=1.0, maximum=90.0),
+                ),
                 when="scene",
             ),
             FaultDef(
@@ -122,6 +137,13 @@ FAULTS: Mapping[str, FaultDef] = MappingProxyType(
                     _ATTEMPT,
                     FaultKey("mode", str, "no new frames, or NaN values", ("silent", "nan")),
                     FaultKey("after_s", float, "robot time before it drops out", minimum=0.0, maximum=86400.0),
+                    FaultKey(
+                        "during",
+                        str,
+                        "any (default) or insertion (only while the held ferrule is within the contact "
+                        "zone of a terminal's mouth)",
+                        ("any", "insertion"),
+                    ),
                 ),
             ),
             FaultDef(

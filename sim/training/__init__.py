@@ -60,13 +60,19 @@ TRAINERS = (
     ),
     Trainer(
         "force-regressor",
-        "simulated presses on a board -> the tactile-force RNN (2 LSTM x 100, 16-8-4) and an ANN baseline (§4.3)",
+        "simulated presses on a board -> the tactile-force RNN (2 LSTM x 100, 16-8-4) and an ANN baseline (§4.3), "
+        "and the collision regressor open-loop insertion watches (§2.5.5)",
         _lazy("sim.training.train_force:train_force_regressor"),
         (
             Param("grasps", "int", 30, "grasps to press with (thesis §4.3.1: 30; a fifth held out)", minimum=5),
             Param("seed", "int", 0, "seed of the worlds and of training", minimum=0),
             Param("epochs", "int", 60, "training epochs of each network", minimum=1),
-            Param("out", "str", "", "RNN weights file (default: the shipped force_rnn.pt; the ANN beside it)"),
+            Param(
+                "out",
+                "str",
+                "",
+                "RNN weights file (default: the shipped force_rnn.pt; the ANN and the collision MLP beside it)",
+            ),
             Param("workers", "int", 2, "processes collecting presses", minimum=1),
         ),
         origin="sim",

@@ -16,7 +16,16 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from skills.learning.force_regressor import ANN_WEIGHTS, RNN_WEIGHTS, WINDOW, ForceANN, ForceRNN, predict
+from skills.learning.force_regressor import (
+    ANN_WEIGHTS,
+    COLLISION_WEIGHTS,
+    RNN_WEIGHTS,
+    WINDOW,
+    CollisionMLP,
+    ForceANN,
+    ForceRNN,
+    predict,
+)
 
 from .cache import cache_dir, sources_digest
 from .force_data import Press, collect_presses
@@ -95,6 +104,12 @@ def train_force_regressor(
     rnn, ann = ForceRNN(), ForceANN()
     rnn_losses = _fit(rnn, x_train, y_train, seed, epochs, lr=1e-3)
     ann_losses = _fit(ann, x_train[:, -1], y_train, seed, epochs, lr=1e-2)
+    # The collision regressor (thesis §2.5.5): one frame -> how hard the wire is pushed.
+    collision = CollisionMLP()
+    magnitude_train = np.linalg.norm(y_train, axis=1, keepdims=True)
+    collision_losses = _fit(collision, x_train[:, -1], magnitude_train, seed, epochs, lr=1e-2)
+    collision_held = predict(collision, x_held[:, -1])[:, 0]
+    collision_mae = float(np.abs(collision_held - np.linalg.norm(y_held, axis=1)).mean())
     rnn_held, ann_held = predict(rnn, x_held), predict(ann, x_held[:, -1])
     rnn_mae = np.abs(rnn_held - y_held).mean(axis=0)
     ann_mae = np.abs(ann_held - y_held).mean(axis=0)
@@ -119,6 +134,8 @@ def train_force_regressor(
         "ann_over_rnn": [round(float(a / r), 2) if r > 0 else None for a, r in zip(ann_mae, rnn_mae, strict=True)],
         "held_out_force_range_n": [round(float(v), 2) for v in np.abs(y_held).max(axis=0)],
         "thresholds_n": [round(t, 4) for t in thresholds],
+        "collision_mae_n": round(collision_mae, 4),
+        "collision_loss_first_last": [round(collision_losses[0], 4), round(collision_losses[-1], 4)],
         "rnn_loss_first_last": [round(rnn_losses[0], 4), round(rnn_losses[-1], 4)],
         "ann_loss_first_last": [round(ann_losses[0], 4), round(ann_losses[-1], 4)],
         "epochs": epochs,
@@ -132,6 +149,8 @@ def train_force_regressor(
     rnn_path.parent.mkdir(parents=True, exist_ok=True)
     torch.save(rnn.state_dict(), rnn_path)
     torch.save(ann.state_dict(), ann_path)
+    collision_path = rnn_path.with_name("collision_mlp.pt") if out else COLLISION_WEIGHTS
+    torch.save(collision.state_dict(), collision_path)
     rnn_path.with_suffix(".json").write_text(json.dumps(figures, indent=2) + "\n")
     return figures
 

@@ -22,6 +22,7 @@ from .checkpoint import load_state
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 RNN_WEIGHTS = WEIGHTS_DIR / "force_rnn.pt"
 ANN_WEIGHTS = WEIGHTS_DIR / "force_ann.pt"
+COLLISION_WEIGHTS = WEIGHTS_DIR / "collision_mlp.pt"
 WINDOW = 5  # frames per prediction (thesis §4.3.2)
 TAXEL_SCALE_N = 0.3  # inputs are taxel loads / 0.3 N: a press of a few newtons spreads to O(1)
 
@@ -52,6 +53,18 @@ class ForceANN(nn.Module):
         return self.layers(taxels_n / TAXEL_SCALE_N)
 
 
+class CollisionMLP(nn.Module):
+    """(batch, 16) one taxel frame -> (batch, 1) the magnitude of the force on the wire, N:
+    the open-loop insertion's collision monitor (thesis §2.5.5)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.layers = nn.Sequential(nn.Linear(16, 32), nn.Tanh(), nn.Linear(32, 16), nn.Tanh(), nn.Linear(16, 1))
+
+    def forward(self, taxels_n: torch.Tensor) -> torch.Tensor:
+        return self.layers(taxels_n / TAXEL_SCALE_N)
+
+
 def predict(model: nn.Module, inputs_n: np.ndarray) -> np.ndarray:
     """Forces for (N, 5, 16) windows (RNN) or (N, 16) frames (ANN), (N, 3) N."""
     with torch.no_grad():
@@ -62,6 +75,12 @@ def thresholded(force_n: np.ndarray, thresholds_n: np.ndarray) -> np.ndarray:
     """Thesis §4.3.2: each axis is the estimate where it exceeds its threshold, else zero."""
     force_n = np.asarray(force_n, dtype=float)
     return np.where(np.abs(force_n) > thresholds_n, force_n, 0.0)
+
+
+@functools.lru_cache(maxsize=2)
+def load_collision(path: str | None = None) -> CollisionMLP:
+    """The shipped collision regressor (or ``path``), trained with the force RNN."""
+    return load_state(CollisionMLP(), Path(path) if path else COLLISION_WEIGHTS, "force-regressor")
 
 
 @functools.lru_cache(maxsize=2)
@@ -83,8 +102,15 @@ class ForceEstimator:
         self.baseline_n = np.zeros(16)
         self._frames: list[np.ndarray] = []
         self._last_time_s: float | None = None
+        self.fresh = False  # a frame came in since the last look at :attr:`latest`
         self.force_n = np.zeros(3)
         self.raw_n = np.zeros(3)
+
+    @property
+    def latest(self) -> np.ndarray:
+        """The latest tared frame, (16,) N (zeros before the first)."""
+        self.fresh = False
+        return self._frames[-1] if self._frames else np.zeros(16, dtype=np.float32)
 
     def tare(self, taxels_n: np.ndarray) -> None:
         """Read from now on only what is added to this load (thesis §4.3.1: the sensor reset
@@ -100,6 +126,7 @@ class ForceEstimator:
         self._last_time_s = time_s
         tared = np.maximum(np.asarray(taxels_n, dtype=float) - self.baseline_n, 0.0)
         self._frames = [*self._frames[-(WINDOW - 1) :], tared.astype(np.float32)]
+        self.fresh = True
         if len(self._frames) == WINDOW:
             self.raw_n = predict(self.model, np.stack(self._frames)[None])[0].astype(float)
             self.force_n = thresholded(self.raw_n, self.thresholds_n)
