@@ -209,7 +209,8 @@ class InsertWire(_HoleSkill):
 
         if "weights" not in self._dynamic:
             load_rnn(self.params.get("weights") or None)
-            load_collision(_beside(self.params.get("weights"), "collision_mlp.pt"))
+            if self.params.get("mode") == "open_loop":
+                load_collision(_beside(self.params.get("weights"), "collision_mlp.pt"))
 
     def run(
         self,
@@ -248,7 +249,7 @@ class InsertWire(_HoleSkill):
         estimator = ForceEstimator(*load_rnn(weights or None))
         collision_model = load_collision(_beside(weights, "collision_mlp.pt")) if mode == "open_loop" else None
         tare = self.backend.tactile()
-        self.check_tactile(tare, f"the approach to {terminal}")
+        self.check_tactile(tare, f"insertion into {terminal} (taring the pad)")
         estimator.tare(tare.taxels_n)  # thesis §4.3.1: read only what the contact adds
         if gains["delta_p"] <= 0:
             gains["delta_p"] = float(np.linalg.norm(hole[:3, 3] - goal[:3, 3]))
@@ -256,7 +257,7 @@ class InsertWire(_HoleSkill):
         began_s = self.clock.now_s
         servo = self.motion.servo()
         target = start.copy()
-        peak_n, best_depth, best_since = 0.0, -standoff_m, began_s
+        peak_n, best_depth, best_since, stall_peak_n = 0.0, -standoff_m, began_s, 0.0
         loaded_from: float | None = None  # tool depth where the latest lateral load began
         result = "timeout"
         step = None
@@ -271,8 +272,10 @@ class InsertWire(_HoleSkill):
                 peak_n = max(peak_n, float(np.linalg.norm(force)))
                 tool = self.measured_tcp()
                 depth = tip_depth(hole, tool, wire)
+                axial = -float(hole[:3, 0] @ (tool[:3, :3] @ force))  # pushing the wire back out
                 if depth > best_depth + 0.0002:
-                    best_depth, best_since = depth, self.clock.now_s
+                    best_depth, best_since, stall_peak_n = depth, self.clock.now_s, 0.0
+                stall_peak_n = max(stall_peak_n, axial)
                 if np.linalg.norm(force) > max_force_n:
                     result = f"collision: {np.linalg.norm(force):.1f} N on the wire (more than {max_force_n:g} N)"
                     break
@@ -325,10 +328,9 @@ class InsertWire(_HoleSkill):
                 else:
                     loaded_from = None
                 if self.clock.now_s - best_since > stall_s:
-                    axial = float(hole[:3, 0] @ (tool[:3, :3] @ force))
                     result = (
                         f"collision: stalled {1000 * (depth_m - depth):.1f} mm short of depth for "
-                        f"{stall_s:g} s, {abs(axial):.1f} N against the push"
+                        f"{stall_s:g} s, pushed back with up to {stall_peak_n:.1f} N"
                     )
                     break
                 if self.clock.now_s - began_s > timeout_s:

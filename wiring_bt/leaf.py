@@ -67,12 +67,21 @@ def _check_run_signature(cls: type[Leaf]) -> None:
 
 
 def failure_reason_of(node: py_trees.behaviour.Behaviour) -> tuple[py_trees.behaviour.Behaviour, str] | None:
-    """The deepest failed node below (or at) ``node`` that gave a reason, with the reason."""
+    """The deepest failed node below (or at) ``node`` that gave a reason, with the reason.
+
+    Failing that, the deepest node that failed with a reason and was then reset: a selector
+    with memory resets its failed children while it runs the next one (py_trees), so when a
+    fallback such as a put-back ran after a failure and the selector failed too, the
+    reason is the one the first branch gave (a node's reason lasts until it runs again).
+    """
+    stale = None
     for candidate in node.iterate():  # children before parents
         reason = getattr(candidate, "failure_reason", None)
-        if candidate.status == Status.FAILURE and reason:
+        if reason and candidate.status == Status.FAILURE:
             return candidate, reason
-    return None
+        if reason and candidate.status == Status.INVALID and stale is None:
+            stale = candidate, reason
+    return stale
 
 
 class InRun:

@@ -53,7 +53,7 @@ class Press:
     wire: str
     direction: str
     taxels_n: np.ndarray  # (T, 16)
-    force_n: np.ndarray  # (T, 3), in the TCP frame: what the board pushes on the wire
+    force_n: np.ndarray  # (T, 3), in the TCP frame: what the ferrule presses on the board with
 
 
 def _board(client: int, contact: np.ndarray, u: np.ndarray) -> int:

@@ -52,13 +52,14 @@ def collect(grasps: int, seed: int, workers: int, progress: bool = True) -> list
 
 
 def windows(presses: list[Press]) -> tuple[np.ndarray, np.ndarray]:
-    """Sliding windows of WINDOW frames (step 1) within each press, and the force at each
-    window's last frame."""
+    """Sliding windows of WINDOW frames (step 1) within each press, and the force on the
+    wire at each window's last frame: the opposite of what the ferrule pressed on the board
+    with, as the thesis' wrist F/T read it (the environment's force on the tool)."""
     xs, ys = [], []
     for press in presses:
         for t in range(WINDOW - 1, len(press.taxels_n)):
             xs.append(press.taxels_n[t - WINDOW + 1 : t + 1])
-            ys.append(press.force_n[t])
+            ys.append(-press.force_n[t])
     return np.array(xs, dtype=np.float32), np.array(ys, dtype=np.float32)
 
 

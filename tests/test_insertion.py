@@ -1,0 +1,189 @@
+"""Scenario tests of tactile insertion and the pull test (issue 10): one connection of the
+switchgear tree on the simulator, outcome and reason from summary.json, and the same
+checked from the simulator's side (the ferrule in its cavity at depth, the clamp engaged)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from sim.backend import PyBulletBackend
+from sim.terminal import ferrule_in_hole
+from tests.conftest import REPO
+from wiring_bt.runner import Runner, RunOptions, prepare
+
+ONE_CONNECTION = """
+version: 1
+name: one_connection
+include: {switchgear}
+backend: {{kind: pybullet, scene: switchgear, seed: {seed}}}
+blackboard:
+  netlist: [{{wire: {wire}, terminal: {terminal}}}]
+root:
+  for_each: {{items: "{{netlist}}", as: connection, report: connections, child: {{subtree: connect_wire}}}}
+"""
+
+
+class Inspected(PyBulletBackend):
+    """The simulator's view at the end of the run: where each ferrule lies in each hole."""
+
+    final: dict = {}
+
+    def close(self) -> None:
+        truth = {"clamps": {name: clamp.wire for name, clamp in self.clamps.items()}, "held": self.grasped_wire}
+        for terminal_name, terminal in self.scene.terminals.items():
+            for wire_name, slot in self.scene.wires.items():
+                wire = slot.wire
+                where = ferrule_in_hole(
+                    terminal.true,
+                    wire.ferrule_pose(),
+                    wire.spec.ferrule_length_m,
+                    wire.spec.ferrule_diameter_m / 2,
+                    0.005,
+                )
+                truth[(wire_name, terminal_name)] = where
+        truth["tcp"] = self.tcp_pose()
+        truth["nominal"] = {name: t.nominal for name, t in self.scene.terminals.items()}
+        truth["true"] = {name: t.true for name, t in self.scene.terminals.items()}
+        Inspected.final = truth
+        super().close()
+
+
+def run_connection(tree_file, tmp_path, inject=(), wire="W1", terminal="X1.1", seed=0, text=None):
+    path = tree_file(
+        text
+        or ONE_CONNECTION.format(switchgear=REPO / "trees" / "switchgear.yaml", wire=wire, terminal=terminal, seed=seed)
+    )
+    options = RunOptions(out_dir=tmp_path / "run", console=None, inject=list(inject))
+    result = Runner(prepare(path, options), options).run(backend_factory=Inspected)
+    return result, json.loads((tmp_path / "run" / "summary.json").read_text())
+
+
+def events(tmp_path) -> list[dict]:
+    return [json.loads(line) for line in (tmp_path / "run" / "events.jsonl").read_text().splitlines()]
+
+
+def _clamped(wire: str, terminal: str) -> bool:
+    truth = Inspected.final
+    where = truth[(wire, terminal)]
+    return truth["clamps"][terminal] == wire and where.depth_m > 0.009
+
+
+def test_a_hole_off_its_nominal_pose_is_found_by_touch(tree_file, tmp_path) -> None:
+    # Seed 1 draws X1.2 0.9 mm off its nominal place along the hole's y; the fault adds 1.5.
+    inject = ["hole_misaligned:mm=1.5,terminal=X1.2"]
+    result, summary = run_connection(tree_file, tmp_path, inject=inject, terminal="X1.2", seed=1)
+    off = np.linalg.inv(Inspected.final["nominal"]["X1.2"]) @ Inspected.final["true"]["X1.2"]
+    assert np.linalg.norm(off[1:3, 3]) > 0.0022  # more than the 1.2 mm clearance + 1 mm
+    assert result.status == "SUCCESS", summary["reason"]
+    (row,) = summary["connections"]
+    assert row["status"] == "SUCCESS" and row["insertion_mode"] == "closed_loop"
+    assert row["peak_force_n"] > 0.3  # it touched, and went in
+    assert row["pull_force_n"] >= 2.0 and row["depth_mm"] > 9.0
+    assert _clamped("W1", "X1.2")  # the simulator agrees: in its cavity past the clamp line, held
+    assert Inspected.final["held"] is None  # let go
+
+
+def test_a_misalignment_beyond_what_contact_corrects_fails_on_the_collision_and_puts_the_wire_back(
+    tree_file, tmp_path
+) -> None:
+    result, summary = run_connection(tree_file, tmp_path, inject=["hole_misaligned:mm=5,terminal=X1.1"])
+    assert result.status == "FAILURE"
+    (row,) = summary["connections"]
+    assert row["status"] == "FAILURE" and "collision" in row["failure_reason"], row["failure_reason"]
+    assert row["attempts_by_stage"]["insert until held"] == 3
+    names = [e["event"] for e in events(tmp_path)]
+    assert "place.released" in names  # the wire put back on the rack, let go by the fingers' sensing
+    truth = Inspected.final
+    assert truth["held"] is None and truth["clamps"]["X1.1"] is None
+    assert truth[("W1", "X1.1")].depth_m < 0.0  # never went in
+
+
+def test_a_tactile_dropout_during_insertion_stops_it_naming_the_sensor(tree_file, tmp_path) -> None:
+    result, summary = run_connection(tree_file, tmp_path, inject=["tactile_dropout:during=insertion"])
+    assert result.status == "FAILURE"
+    (row,) = summary["connections"]
+    assert "tactile sensor" in row["failure_reason"] and "insertion" in row["failure_reason"], row["failure_reason"]
+    assert Inspected.final["clamps"]["X1.1"] is None  # nothing was pushed in blind
+    assert Inspected.final["held"] is None
+
+
+SHORT_FIRST = """
+version: 1
+name: short_first
+include: {switchgear}
+backend: {{kind: pybullet, scene: switchgear, seed: 0}}
+blackboard:
+  netlist: [{{wire: W1, terminal: X1.1}}]
+root:
+  for_each:
+    items: "{{netlist}}"
+    as: connection
+    report: connections
+    child:
+      sequence:
+        children:
+          - detect_terminal: {{wire: "{{connection.wire}}", views: 12, out: terminal_pose}}
+          - grasp_wire: {{pose: "{{terminal_pose}}", out: grasp_pose}}
+          - verify_grasp: {{}}
+          - retry:
+              name: insert until held
+              attempts: 2
+              as: insert_attempt
+              child:
+                sequence:
+                  children:
+                    - correct_pose: {{}}
+                    - selector:
+                        children:
+                          # The first try stops 5 mm in, short of the 9 mm clamp line.
+                          - sequence:
+                              children:
+                                - check: {{key: insert_attempt, equals: 1}}
+                                - insert_wire: {{terminal: X1.1, depth_m: 0.005}}
+                          - insert_wire: {{terminal: X1.1}}
+                    - verify_connection: {{}}
+"""
+
+
+def test_a_ferrule_short_of_the_clamp_fails_the_pull_test_and_the_retry_inserts_it(tree_file, tmp_path) -> None:
+    text = SHORT_FIRST.format(switchgear=REPO / "trees" / "switchgear.yaml")
+    result, summary = run_connection(tree_file, tmp_path, text=text)
+    assert result.status == "SUCCESS", summary["reason"]
+    pulls = [e for e in events(tmp_path) if e["event"] == "pull.tested"]
+    assert [p["passed"] for p in pulls] == [False, True]
+    assert pulls[0]["pull_n"] < 1.0  # the loose ferrule came along: next to no force
+    assert any("pull test" in f["reason"] for f in summary["failures"])
+    assert summary["connections"][0]["attempts_by_stage"]["insert until held"] == 2
+    assert _clamped("W1", "X1.1")
+
+
+def test_an_unreachable_terminal_fails_before_moving_naming_it(tree_file, tmp_path) -> None:
+    result, summary = run_connection(tree_file, tmp_path, inject=["unreachable_target:target=terminal,terminal=X1.1"])
+    assert result.status == "FAILURE"
+    reason = summary["connections"][0]["failure_reason"]
+    assert "cannot reach terminal X1.1" in reason, reason
+    starts = [e for e in events(tmp_path) if e["event"] == "skill.start" and e["skill"] == "insert_wire"]
+    failures = [e for e in events(tmp_path) if e["event"] == "node.failure" and e.get("skill") == "insert_wire"]
+    assert starts and all(f["sim_time_s"] == s["sim_time_s"] for s, f in zip(starts, failures, strict=True))
+
+
+@pytest.mark.parametrize("bad", ["during=sometimes", "during=insertion,mm=0"])
+def test_insertion_scoped_faults_are_checked(bad) -> None:
+    from wiring_bt.errors import UserError
+    from wiring_bt.faults import parse_plan
+
+    with pytest.raises(UserError):
+        parse_plan([f"grasp_slip:{bad}"])
+
+
+def test_a_slip_during_insertion_is_caught_and_the_retry_inserts(tree_file, tmp_path) -> None:
+    result, summary = run_connection(tree_file, tmp_path, inject=["grasp_slip:during=insertion,attempt=1,mm=8"])
+    assert result.status == "SUCCESS", summary["reason"]
+    acted = [e for e in events(tmp_path) if e["event"] == "fault.acted" and e["fault"].startswith("grasp_slip")]
+    assert acted  # it slid
+    assert summary["connections"][0]["attempts_by_stage"]["insert until held"] == 2
+    assert _clamped("W1", "X1.1")
+    assert np.isfinite(summary["connections"][0]["pull_force_n"])
