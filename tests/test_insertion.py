@@ -5,6 +5,7 @@ checked from the simulator's side (the ferrule in its cavity at depth, the clamp
 from __future__ import annotations
 
 import json
+from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -29,7 +30,7 @@ root:
 class Inspected(PyBulletBackend):
     """The simulator's view at the end of the run: where each ferrule lies in each hole."""
 
-    final: dict = {}
+    final: ClassVar[dict] = {}
 
     def close(self) -> None:
         truth = {"clamps": {name: clamp.wire for name, clamp in self.clamps.items()}, "held": self.grasped_wire}
