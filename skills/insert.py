@@ -404,13 +404,30 @@ class VerifyConnection(_HoleSkill, GripperSkill):
         ),
         Param("pull_m", "float", 0.003, "pull back at most this far", minimum=0.0005, maximum=0.02),
         Param("speed_m_s", "float", 0.002, "pull speed", minimum=0.0005, maximum=0.02),
-        Param("retreat_m", "float", 0.05, "after letting go, back out along the hole axis this far", minimum=0.0),
-        Param("width_m", "float", 0.02, "opening to let go", minimum=0.005, maximum=0.075),
+        Param("lift_m", "float", 0.03, "after letting go, rise this far off the wire", minimum=0.0, maximum=0.2),
+        Param("retreat_m", "float", 0.05, "then back out along the hole axis this far", minimum=0.0),
+        Param(
+            "width_m",
+            "float",
+            0.012,
+            "opening to let go: clear of the wire (3.5 mm at most), narrow enough not to sweep the "
+            "wires in the neighbouring terminals, 30 mm away",
+            minimum=0.004,
+            maximum=0.075,
+        ),
         Param("out", "key", "pull_test", "key written with the pull test's figures", writes=True),
     )
 
     def run(
-        self, insertion: Any, pull_n: float, pull_m: float, speed_m_s: float, retreat_m: float, width_m: float, out: str
+        self,
+        insertion: Any,
+        pull_n: float,
+        pull_m: float,
+        speed_m_s: float,
+        lift_m: float,
+        retreat_m: float,
+        width_m: float,
+        out: str,
     ) -> Iterator[None]:
         if not isinstance(insertion, dict) or "hole" not in insertion:
             raise SkillFailure("insertion: expected insert_wire's output")
@@ -454,7 +471,11 @@ class VerifyConnection(_HoleSkill, GripperSkill):
             )
         self.backend.command_gripper(width_m, 20.0)
         yield from self.wait_for_fingers()
-        here = self.tcp_now()
-        back = here.copy()
+        # Up off the wire first (it leaves the fingers' gap at the bottom), then back along
+        # the hole axis: backing out with the fingers around it would drag it out with them.
+        up = self.tcp_now()
+        up[:3, 3] += np.array([0.0, 0.0, lift_m])
+        yield from self.follow(self.motion.move_linear(up, speed_m_s=0.02))
+        back = up.copy()
         back[:3, 3] -= axis * retreat_m
-        yield from self.follow(self.motion.move_linear(back, speed_m_s=0.03))
+        yield from self.follow(self.motion.move_linear(back, speed_m_s=0.05))

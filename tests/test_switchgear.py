@@ -20,7 +20,18 @@ backend: {{kind: pybullet, scene: switchgear, seed: {seed}}}
 blackboard:
   netlist: [{{wire: {wire}, terminal: X1.1}}]
 root:
-  for_each: {{items: "{{netlist}}", as: connection, report: connections, child: {{subtree: connect_wire}}}}
+  for_each:
+    items: "{{netlist}}"
+    as: connection
+    report: connections
+    child:
+      # The switchgear tree's grasp stage, then the wire measured and put back: these tests
+      # are about finding and grasping (insertion's own are in tests/test_insertion.py).
+      sequence:
+        children:
+          - subtree: grasp_until_good
+          - correct_pose: {{}}
+          - subtree: put_back
 """
 
 
@@ -35,16 +46,29 @@ def events(tmp_path) -> list[dict]:
     return [json.loads(line) for line in (tmp_path / "run" / "events.jsonl").read_text().splitlines()]
 
 
-def test_a_clean_run_detects_grasps_and_corrects_every_wire(tmp_path) -> None:
-    result = run_cli("run", "trees/switchgear.yaml", "--out", str(tmp_path / "run"), "--quiet", timeout=900)
+def test_a_clean_run_wires_every_connection(tmp_path) -> None:
+    # The whole tree: every connection detected, grasped, verified, corrected, inserted and
+    # pull-tested; and, from the simulator's side at the end, every wire still clamped in
+    # its terminal (letting go and backing off dragged none out, nor swept a neighbour).
+    from tests.test_insertion import Inspected
+
+    options = RunOptions(out_dir=tmp_path / "run", console=None)
+    result = Runner(prepare(REPO / "trees" / "switchgear.yaml", options), options).run(backend_factory=Inspected)
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert result.returncode == 0, summary.get("reason")
-    assert summary["status"] == "SUCCESS"
-    assert [(c["wire"], c["status"]) for c in summary["connections"]] == [
-        ("W1", "SUCCESS"),
-        ("W2", "SUCCESS"),
-        ("W3", "SUCCESS"),
+    assert result.status == "SUCCESS", summary.get("reason")
+    rows = summary["connections"]
+    assert [(c["wire"], c["terminal"], c["status"]) for c in rows] == [
+        ("W1", "X1.1", "SUCCESS"),
+        ("W2", "X1.2", "SUCCESS"),
+        ("W3", "X1.3", "SUCCESS"),
     ]
+    for row in rows:
+        assert row["insertion_mode"] == "closed_loop" and row["pull_force_n"] >= 2.0 and row["robot_s"] < 30
+        assert set(row["attempts_by_stage"]) == {"grasp until good", "insert until held"}
+    truth = Inspected.final
+    assert truth["clamps"] == {"X1.1": "W1", "X1.2": "W2", "X1.3": "W3", "X1.4": None}
+    for wire, terminal in (("W1", "X1.1"), ("W2", "X1.2"), ("W3", "X1.3")):
+        assert truth[(wire, terminal)].depth_m > 0.009
     measured = [e for e in events(tmp_path) if e["event"] == "correct.measured"]
     assert len(measured) == 3 and all(e["admissible"] for e in measured)
 

@@ -2,14 +2,15 @@
 #   wiring-bt run trees/switchgear.yaml
 # For each wire: detect its terminal from several hand-camera views, grasp it and verify the
 # grasp by touch, inside a retry (a bad grasp is undone and the terminal detected again,
-# with more views). Then, inside a second retry: measure the wire in the gripper with the
-# side camera (correct_pose), insert it under tactile closed-loop control (insert_wire) and
+# with more views). Then measure the wire in the gripper with the side camera (correct_pose)
+# and, inside a second retry, insert it under tactile closed-loop control (insert_wire) and
 # pull-test it (verify_connection), which lets go only of a wire its clamp holds.
 # A failed insertion backs out by itself; the retry measures the wire again and inserts
 # again, keeping the grasp: whatever stopped the push (a jam, a ferrule short of the clamp,
 # a wire that slid in the fingers) leaves the wire in the fingers, and a new measurement is
-# what a changed grasp needs. When every try failed, the wire goes back on the rack where it
-# was grasped and the connection fails with the insertion's reason.
+# what a changed grasp needs (a new grasp would need the wire put down and found again).
+# When the wire is outside the admissible region, or every try failed, it goes back on the
+# rack where it was grasped and the connection fails with the reason.
 version: 1
 name: switchgear
 description: Wire every connection of the netlist, one wire at a time.
@@ -34,19 +35,26 @@ subtrees:
   connect_wire:
     sequence:
       children:
-        - retry:
-            name: grasp until good
-            attempts: 3
-            as: attempt
-            child:
-              sequence:
-                children:
-                  - detect_terminal: {wire: "{connection.wire}", views: 12, attempt: "{attempt}", out: terminal_pose}
-                  - grasp_wire: {pose: "{terminal_pose}", out: grasp_pose}
-                  - verify_grasp: {}
-        - selector:
-            name: wire it or put it back
+        - subtree: grasp_until_good
+        - subtree: wire_it_or_put_it_back
+  grasp_until_good:
+    retry:
+      name: grasp until good
+      attempts: 3
+      as: attempt
+      child:
+        sequence:
+          children:
+            - detect_terminal: {wire: "{connection.wire}", views: 12, attempt: "{attempt}", out: terminal_pose}
+            - grasp_wire: {pose: "{terminal_pose}", out: grasp_pose}
+            - verify_grasp: {}
+  wire_it_or_put_it_back:
+    selector:
+      name: wire it or put it back
+      children:
+        - sequence:
             children:
+              - correct_pose: {}
               - retry:
                   name: insert until held
                   attempts: 3
@@ -54,10 +62,15 @@ subtrees:
                   child:
                     sequence:
                       children:
-                        - correct_pose: {}
+                        # A later try measures the wire again: the failed push may have
+                        # moved it in the fingers.
+                        - selector:
+                            children:
+                              - check: {key: insert_attempt, equals: 1}
+                              - correct_pose: {}
                         - insert_wire: {terminal: "{connection.terminal}", mode: closed_loop}
                         - verify_connection: {}
-              - force_failure: {child: {subtree: put_back}}
+        - force_failure: {child: {subtree: put_back}}
   put_back:
     # Down where it was grasped, 3 mm above, and let go: place_wire checks by its own
     # sensing that the arm got there and that the wire left the fingers.

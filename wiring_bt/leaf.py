@@ -4,6 +4,7 @@ and how a node reports a failure (its reason in the feedback, the events and the
 from __future__ import annotations
 
 import inspect
+import itertools
 from collections.abc import Iterator, Mapping
 from typing import Any, ClassVar
 
@@ -33,9 +34,13 @@ def node_context(kwargs: Mapping[str, Any], node: py_trees.behaviour.Behaviour) 
     return context
 
 
+_FAILURES = itertools.count()  # the order failures were reported in (latest: largest)
+
+
 def report_failure(node: Any, reason: str) -> None:
     """Record a node's own failure reason: its feedback message and a ``node.failure`` event."""
     node.failure_reason = reason
+    node.failure_order = next(_FAILURES)
     node.feedback_message = reason
     skill = node.NAME if getattr(node, "REPORTS", False) else None
     node.context.events.emit("node.failure", node_path=node.node_path, reason=reason, skill=skill)
@@ -69,18 +74,20 @@ def _check_run_signature(cls: type[Leaf]) -> None:
 def failure_reason_of(node: py_trees.behaviour.Behaviour) -> tuple[py_trees.behaviour.Behaviour, str] | None:
     """The deepest failed node below (or at) ``node`` that gave a reason, with the reason.
 
-    Failing that, the deepest node that failed with a reason and was then reset: a selector
-    with memory resets its failed children while it runs the next one (py_trees), so when a
-    fallback such as a put-back ran after a failure and the selector failed too, the
-    reason is the one the first branch gave (a node's reason lasts until it runs again).
+    Failing that, the node that failed last with a reason and was then reset (the deepest
+    of those that failed together): a selector with memory resets its failed children while
+    it runs the next one (py_trees), so when a fallback such as a put-back ran after a
+    failure and the selector failed too, the reason is the one the first branch ended with
+    (a node's reason lasts until it runs again).
     """
-    stale = None
+    stale, stale_order = None, -1
     for candidate in node.iterate():  # children before parents
         reason = getattr(candidate, "failure_reason", None)
         if reason and candidate.status == Status.FAILURE:
             return candidate, reason
-        if reason and candidate.status == Status.INVALID and stale is None:
-            stale = candidate, reason
+        order = getattr(candidate, "failure_order", -1)
+        if reason and candidate.status == Status.INVALID and order > stale_order:
+            stale, stale_order = (candidate, reason), order
     return stale
 
 
