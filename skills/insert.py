@@ -245,12 +245,16 @@ class InsertWire(_HoleSkill):
             yield from self.follow(self.motion.move_linear(start, speed_m_s=0.03))
         except Unreachable as exc:
             raise SkillFailure(f"cannot reach terminal {terminal}: {exc.reason}") from None
-        yield from self.sleep(TARE_SETTLE_S)
         estimator = ForceEstimator(*load_rnn(weights or None))
+        tare_frames = []
+        for _ in range(round(TARE_SETTLE_S / self.clock.period_s)):
+            yield
+            frame = self.backend.tactile()
+            self.check_tactile(frame, f"insertion into {terminal} (taring the pad)")
+            if not tare_frames or frame.time_s > tare_frames[-1].time_s:
+                tare_frames.append(frame)
+        estimator.tare(np.array([f.taxels_n for f in tare_frames]), tare_frames[-1].time_s)
         collision_model = load_collision(_beside(weights, "collision_mlp.pt")) if mode == "open_loop" else None
-        tare = self.backend.tactile()
-        self.check_tactile(tare, f"insertion into {terminal} (taring the pad)")
-        estimator.tare(tare.taxels_n)  # thesis §4.3.1: read only what the contact adds
         if gains["delta_p"] <= 0:
             gains["delta_p"] = float(np.linalg.norm(hole[:3, 3] - goal[:3, 3]))
         controller = InsertionController(hole, Gains(**gains, period_s=self.clock.period_s))
@@ -301,7 +305,7 @@ class InsertWire(_HoleSkill):
                         theta=None if step is None else [round(float(step.theta_y), 5), round(float(step.theta_z), 5)],
                     )
                 if mode == "closed_loop":
-                    step = controller.step(force, target)
+                    step = controller.step(force, target, tip_depth(hole, target, wire))
                     if step.done:
                         result = "done"
                         break

@@ -21,7 +21,10 @@ Two readings the thesis leaves to its frames, made explicit here:
   moment about the hole's origin turns it (it complies): a force along +z̄_h on a tip short
   of the mouth turns the tool by +θ_y about ȳ_h, which moves the tip towards +z̄_h; one along
   +ȳ_h turns it by −θ_z about z̄_h, which moves the tip towards +ȳ_h. So θ_z enters R_z with
-  a minus sign.
+  a minus sign. Once the tip is past the mouth the moment's sense flips, and so do both
+  turns (``tip_depth_m`` of :meth:`InsertionController.step`): measured on a 4 mm ferrule
+  jammed 2.3 mm in (seed 1000, W2 in X1.2), the turns of the tip-short sense kept it at
+  2.3 mm, the flipped ones took it to 5.1 mm.
 """
 
 from __future__ import annotations
@@ -120,8 +123,13 @@ class InsertionController:
         e_d = float(np.linalg.norm(hole[:3, 3] - tool[:3, 3])) - g.delta_p
         return np.array([e_rho, e_theta_y, e_theta_z, e_d])
 
-    def step(self, force_tool: np.ndarray, target: np.ndarray) -> Step:
-        """One period: the errors at the current target Q_tl*, and the next target M Q_tl*."""
+    def step(self, force_tool: np.ndarray, target: np.ndarray, tip_depth_m: float = -1.0) -> Step:
+        """One period: the errors at the current target Q_tl*, and the next target M Q_tl*.
+
+        ``tip_depth_m``: how far past the mouth the wire's tip is (negative: short of it).
+        The contact pushes on the tip; its moment about the hole's origin, about which M_θ
+        turns, changes sense as the tip passes the mouth, and so does the turn that
+        complies with it."""
         g, hole = self.gains, self.hole
         e = self.errors(force_tool, target)
         self._history.append(e)
@@ -137,7 +145,10 @@ class InsertionController:
         m_rho = np.eye(4)
         m_rho[:3, 3] = rho * hole[:3, 0]
         local = np.eye(4)  # eq. 4.5: rotate about the hole's ȳ_h and z̄_h through its origin
-        local[:3, :3] = _rotation(np.array([0.0, 1.0, 0.0]), theta_y) @ _rotation(np.array([0.0, 0.0, 1.0]), -theta_z)
+        sense = 1.0 if tip_depth_m <= 0.0 else -1.0
+        local[:3, :3] = _rotation(np.array([0.0, 1.0, 0.0]), sense * theta_y) @ _rotation(
+            np.array([0.0, 0.0, 1.0]), -sense * theta_z
+        )
         m_theta = hole @ local @ np.linalg.inv(hole)
         new_target = m_rho @ m_theta @ target
         done = abs(e_rho) <= g.ball_rho and abs(e_y) <= g.ball_theta and abs(e_z) <= g.ball_theta

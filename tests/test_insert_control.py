@@ -141,3 +141,17 @@ def test_aligned_tcp_puts_the_measured_tip_on_the_axis_with_the_tcp_down() -> No
         assert tip[:3, 0] == pytest.approx(hole[:3, 0])  # the terminal along the hole axis
         assert np.linalg.norm(np.cross(tip[:3, 3] - hole[:3, 3], hole[:3, 0])) == pytest.approx(0.0, abs=1e-12)
         assert tcp[2, 2] < -0.98  # TCP z within the tilt of straight down
+
+
+def test_past_the_mouth_the_rotations_turn_the_other_way() -> None:
+    # The same contact on a tip 3 mm inside the hole: its moment about the hole's origin has
+    # the other sense, and so has the complying turn.
+    hole, gains = _hole(), Gains()
+    tool = _tool(hole, 0.045)
+    force = np.array([0.0, 0.0, 1.0])
+    before = InsertionController(hole, gains).step(force, tool, tip_depth_m=-0.005)
+    inside = InsertionController(hole, gains).step(force, tool, tip_depth_m=0.003)
+    assert before.theta_y == pytest.approx(inside.theta_y)  # eq. 4.6 itself does not change
+    turn_before = before.target[:3, :3] @ tool[:3, :3].T
+    turn_inside = inside.target[:3, :3] @ tool[:3, :3].T
+    np.testing.assert_allclose(turn_before, turn_inside.T, atol=1e-12)

@@ -112,12 +112,15 @@ class ForceEstimator:
         self.fresh = False
         return self._frames[-1] if self._frames else np.zeros(16, dtype=np.float32)
 
-    def tare(self, taxels_n: np.ndarray) -> None:
-        """Read from now on only what is added to this load (thesis §4.3.1: the sensor reset
-        per grasp), as the sensor's own tare does (``RobotBackend.reset_tactile_offsets``,
-        which the training presses used): what falls below it reads zero. Done here so that
-        the sensor itself is left as the next grasp's classifier expects it."""
-        self.baseline_n = np.asarray(taxels_n, dtype=float).copy()
+    def tare(self, frames_n: np.ndarray, time_s: float) -> None:
+        """Read from now on only what is added to the load of these frames (their mean: the
+        sensor's noise averaged out), as the sensor's own tare does (thesis §4.3.1: reset
+        per grasp; ``RobotBackend.reset_tactile_offsets``, which the training presses used):
+        what falls below it reads zero. Done here so that the sensor itself is left as the
+        next grasp's classifier expects it. ``time_s``: the last tare frame's, which is not
+        taken again as a new frame."""
+        self.baseline_n = np.mean(np.atleast_2d(np.asarray(frames_n, dtype=float)), axis=0)
+        self._last_time_s = time_s
 
     def feed(self, taxels_n: np.ndarray, time_s: float) -> bool:
         """Take a frame; returns whether it was new (and the estimate updated)."""
