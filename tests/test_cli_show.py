@@ -71,6 +71,7 @@ def test_train_lists_models_and_rejects_bad_options(capsys) -> None:
     assert main(["train"]) == 2
     listing = capsys.readouterr().out
     assert "  detector " in listing and "  grasp-classifier " in listing
+    assert main(["train", "-h"]) == 0 and "  force-regressor " in capsys.readouterr().out
     assert main(["train", "detectr"]) == 2
     assert "unknown model 'detectr' (did you mean 'detector'?)" in capsys.readouterr().err
     assert main(["train", "grasp-classifier", "--grasps", "3"]) == 2

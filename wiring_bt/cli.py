@@ -115,6 +115,9 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["train"] and argv[1:2] in (["-h"], ["--help"]):
+        argv[1] = "help"  # `train` leaves -h to the model's own options; alone, it asks for the list
     args = _parser().parse_args(argv)
     early = signals.requested()
     if early is not None and args.command != "run":
@@ -330,7 +333,7 @@ def _trainer_parser(trainer) -> argparse.ArgumentParser:
 
 def _cmd_train(args: argparse.Namespace) -> int:
     registry = default_registry()
-    if args.model in (None, "-h", "--help"):
+    if args.model in (None, "help"):
         print("wiring-bt train MODEL [options]\n\nmodels:")
         for trainer in registry.trainers():
             print(f"  {trainer.name:<20} {trainer.doc}")
