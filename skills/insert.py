@@ -401,9 +401,10 @@ class VerifyConnection(_HoleSkill, GripperSkill):
         Param(
             "pull_n",
             "float",
-            2.0,
-            "the pull that passes: well below the clamp's hold (tens of N), above "
-            "what a loose ferrule resists (~0), below what the grip holds (~5 N at 3 N)",
+            1.0,
+            "the pull that passes: well below the clamp's hold (tens of N), well above what a "
+            "loose ferrule resists (0.06 N measured), below where a clamped wire slides in a 3 N "
+            "grip (1.7 N measured for W2)",
             minimum=0.2,
         ),
         Param("pull_m", "float", 0.003, "pull back at most this far", minimum=0.0005, maximum=0.02),

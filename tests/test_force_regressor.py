@@ -29,8 +29,9 @@ def test_windows_slide_by_one_frame_within_each_press() -> None:
     other = Press(1, "W2", "+y", np.ones((4, 16)), np.ones((4, 3)))  # shorter than a window: none
     x, y = windows([press, other])
     assert x.shape == (10 - WINDOW + 1, WINDOW, 16) and y.shape == (10 - WINDOW + 1, 3)
-    assert np.array_equal(x[0], press.taxels_n[:WINDOW]) and np.array_equal(y[0], press.force_n[WINDOW - 1])
-    assert np.array_equal(x[-1], press.taxels_n[-WINDOW:]) and np.array_equal(y[-1], press.force_n[-1])
+    # The label: the force on the wire, the opposite of what it pressed on the board with.
+    assert np.array_equal(x[0], press.taxels_n[:WINDOW]) and np.array_equal(y[0], -press.force_n[WINDOW - 1])
+    assert np.array_equal(x[-1], press.taxels_n[-WINDOW:]) and np.array_equal(y[-1], -press.force_n[-1])
 
 
 def test_the_thresholded_force_is_zero_below_each_axis_threshold() -> None:

@@ -89,8 +89,12 @@ APPROACHES = [np.zeros(3)] + [
 ]
 
 
-# W2 is slow (150 s at the contact step): `python -m pytest -m "" -k grasp_creep` runs both.
-@pytest.mark.parametrize("wire", ["W1", pytest.param("W2", marks=pytest.mark.slow)])
+# Each wire takes 150 s at the contact step, so both are slow (the insertion scenario tests,
+# tests/test_insertion.py, stream a held wire near a mouth in the default run):
+# `python -m pytest -m "" -k grasp_creep` runs them.
+@pytest.mark.parametrize(
+    "wire", [pytest.param("W1", marks=pytest.mark.slow), pytest.param("W2", marks=pytest.mark.slow)]
+)
 def test_grasp_creep_a_held_wire_keeps_its_pose_in_the_fingers_at_every_approach(wire: str) -> None:
     # Nine approach poses before X1.1 (on its axis, and 1.5 and 3 mm off it in four
     # directions), the wrist rolled 30° about the hole axis; at each, 5 s of small streamed

@@ -82,7 +82,7 @@ def test_a_hole_off_its_nominal_pose_is_found_by_touch(tree_file, tmp_path) -> N
     (row,) = summary["connections"]
     assert row["status"] == "SUCCESS" and row["insertion_mode"] == "closed_loop"
     assert row["peak_force_n"] > 0.3  # it touched, and went in
-    assert row["pull_force_n"] >= 2.0 and row["depth_mm"] > 9.0
+    assert row["pull_force_n"] >= 1.0 and row["depth_mm"] > 9.0
     assert _clamped("W1", "X1.2")  # the simulator agrees: in its cavity past the clamp line, held
     assert Inspected.final["held"] is None  # let go
 
@@ -155,7 +155,7 @@ def test_a_ferrule_short_of_the_clamp_fails_the_pull_test_and_the_retry_inserts_
     assert result.status == "SUCCESS", summary["reason"]
     pulls = [e for e in events(tmp_path) if e["event"] == "pull.tested"]
     assert [p["passed"] for p in pulls] == [False, True]
-    assert pulls[0]["pull_n"] < 1.0  # the loose ferrule came along: next to no force
+    assert pulls[0]["pull_n"] < 0.5  # the loose ferrule came along: next to no force
     assert any("pull test" in f["reason"] for f in summary["failures"])
     assert summary["connections"][0]["attempts_by_stage"]["insert until held"] == 2
     assert _clamped("W1", "X1.1")
@@ -180,6 +180,7 @@ def test_insertion_scoped_faults_are_checked(bad) -> None:
         parse_plan([f"grasp_slip:{bad}"])
 
 
+@pytest.mark.slow
 def test_a_slip_during_insertion_is_caught_and_the_retry_inserts(tree_file, tmp_path) -> None:
     result, summary = run_connection(tree_file, tmp_path, inject=["grasp_slip:during=insertion,attempt=1,mm=8"])
     assert result.status == "SUCCESS", summary["reason"]

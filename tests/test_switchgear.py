@@ -63,7 +63,7 @@ def test_a_clean_run_wires_every_connection(tmp_path) -> None:
         ("W3", "X1.3", "SUCCESS"),
     ]
     for row in rows:
-        assert row["insertion_mode"] == "closed_loop" and row["pull_force_n"] >= 2.0 and row["robot_s"] < 30
+        assert row["insertion_mode"] == "closed_loop" and row["pull_force_n"] >= 1.0 and row["robot_s"] < 30
         assert set(row["attempts_by_stage"]) == {"grasp until good", "insert until held"}
     truth = Inspected.final
     assert truth["clamps"] == {"X1.1": "W1", "X1.2": "W2", "X1.3": "W3", "X1.4": None}
