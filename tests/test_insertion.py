@@ -72,6 +72,7 @@ def _clamped(wire: str, terminal: str) -> bool:
     return truth["clamps"][terminal] == wire and where.depth_m > 0.009
 
 
+@pytest.mark.slow  # 60-70 s: `python -m pytest -m slow` runs it
 def test_a_hole_off_its_nominal_pose_is_found_by_touch(tree_file, tmp_path) -> None:
     # Seed 1 draws X1.2 0.9 mm off its nominal place along the hole's y; the fault adds 1.5.
     inject = ["hole_misaligned:mm=1.5,terminal=X1.2"]
@@ -87,6 +88,7 @@ def test_a_hole_off_its_nominal_pose_is_found_by_touch(tree_file, tmp_path) -> N
     assert Inspected.final["held"] is None  # let go
 
 
+@pytest.mark.slow  # 60-70 s: `python -m pytest -m slow` runs it
 def test_a_misalignment_beyond_what_contact_corrects_fails_on_the_collision_and_puts_the_wire_back(
     tree_file, tmp_path
 ) -> None:
