@@ -16,7 +16,7 @@ hole's axis a little before its mouth, tares the pad, and then pushes it in:
 Both fail, after backing out to where they started, with the reason: the tactile sensor
 silent or NaN (nothing is pushed blind), a force beyond ``max_force_n``, the push stalled
 against something (a collision the controller cannot resolve), the wire bowing between
-fingers and hole (buckling: the tool went on under load while the tip did not), or the
+fingers and hole (buckling: the tool went on under a lasting load across the hole), or the
 timeout. Everything they judge by is the robot's own sensing: encoders, pad, wrist.
 
 ``verify_connection`` pulls the wire back gently with the fingers still closed: a clamped
@@ -175,7 +175,7 @@ class InsertWire(_HoleSkill):
             "buckle_m",
             "float",
             0.004,
-            "tool travel under a lateral load while the tip does not follow: buckling",
+            "tool travel under a lasting lateral load that is buckling (the wire bowing)",
             minimum=0.0005,
         ),
         Param("f_r", "float", _GAINS.f_r, "f_r*, equilibrium contact force along the hole axis, N", minimum=0.0),
@@ -230,6 +230,7 @@ class InsertWire(_HoleSkill):
         out: str,
         **gains: float,
     ) -> Iterator[None]:
+        from wiring_bt.motion import ServoRefused
         from wiring_bt.motion.kinematics import Unreachable
 
         from .learning.force_regressor import ForceEstimator, load_collision, load_rnn, predict
@@ -321,12 +322,14 @@ class InsertWire(_HoleSkill):
                     float(force @ (tool[:3, :3].T @ hole[:3, 1])), float(force @ (tool[:3, :3].T @ hole[:3, 2]))
                 )
                 tool_depth = tip_depth(hole, target, wire)
-                if lateral > 2 * _GAINS.ball_theta:
+                # A wire bowing between fingers and hole loads the fingers across the hole
+                # while the tool keeps going: sensed as travel under a lasting lateral load.
+                if lateral > 2 * gains["ball_theta"]:
                     loaded_from = tool_depth if loaded_from is None else loaded_from
-                    if tool_depth - loaded_from > buckle_m and depth - best_depth < 0.0005:
+                    if tool_depth - loaded_from > buckle_m:
                         result = (
                             f"buckling: the tool went {1000 * (tool_depth - loaded_from):.1f} mm on under "
-                            f"{lateral:.1f} N across the hole while the tip did not follow"
+                            f"{lateral:.1f} N across the hole (the wire bowing between fingers and hole)"
                         )
                         break
                 else:
@@ -342,8 +345,8 @@ class InsertWire(_HoleSkill):
                     break
                 try:
                     servo.track(target)
-                except Exception as exc:  # ServoRefused: the controller asked for a step the arm cannot keep
-                    result = f"the servo refused the controller's step: {getattr(exc, 'reason', exc)}"
+                except ServoRefused as exc:  # the controller asked for a step the arm cannot keep
+                    result = f"the servo refused the controller's step: {exc.reason}"
                     break
         except SkillFailure:
             yield from self._back_off(servo, start)
