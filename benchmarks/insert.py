@@ -78,7 +78,9 @@ def episode(job: tuple[str, int, float]) -> dict:
         inject.append(f"wire_bent:wire={wire},shape={row[-2:]},deg={bend_deg:.1f}")
     out_region = row == "open_loop_out_region"
     if out_region:
-        inject.append(f"bad_grasp:wire={wire},mode={BAD_GRASPS[seed % len(BAD_GRASPS)]}")
+        # Not wire=: this one-connection tree has no for_each to put a wire in scope, and a
+        # wire-limited run-time fault acts only in its wire's scope.
+        inject.append(f"bad_grasp:mode={BAD_GRASPS[seed % len(BAD_GRASPS)]}")
     truth: dict = {}
 
     class Inspected(PyBulletBackend):
