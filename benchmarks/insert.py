@@ -58,7 +58,7 @@ root:
       - detect_terminal: {{wire: {wire}, views: 12, out: terminal_pose}}
       - grasp_wire: {{pose: "{{terminal_pose}}", out: grasp_pose}}
       - {verify}
-      - correct_pose: {{max_angle_deg: {max_angle}}}
+      - correct_pose: {{max_angle_deg: {max_angle}, max_distance_m: {max_distance}}}
       - insert_wire: {{terminal: {terminal}, mode: {mode}}}
       - verify_connection: {{}}
 """
@@ -104,6 +104,7 @@ def episode(job: tuple[str, int, float]) -> dict:
         # Outside the admissible region: the bad grasp is kept and inserted as it is.
         verify="succeed: {}" if out_region else "verify_grasp: {}",
         max_angle=90.0 if out_region else 20.0,
+        max_distance=0.08 if out_region else 0.05,
     )
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "tree.yaml"
