@@ -131,3 +131,31 @@ def test_a_ferrule_short_of_the_clamp_line_is_not_held() -> None:
         assert backend.clamps["X1.1"].wire is None
     finally:
         world.close()
+
+
+def test_the_cavity_walls_lie_where_the_scene_says_with_a_funnel_at_the_mouth() -> None:
+    # Probed with a 0.5 mm sphere in the hole frame (x into the block): the walls are convex
+    # hulls inset by Bullet's 1 mm hull margin, so the surfaces are where the scene puts them
+    # (without the inset they were 1 mm fat); the mouth's 1.5 mm, 45° chamfer is a funnel.
+    world = World(seed=0)
+    try:
+        client = world.backend.client
+        terminal = world.backend.scene.terminals["X1.1"]
+        ball = p.createMultiBody(
+            0, p.createCollisionShape(p.GEOM_SPHERE, radius=0.0005, physicsClientId=client), -1, physicsClientId=client
+        )
+
+        def gap_mm(x: float, y: float, z: float) -> float:
+            point = terminal.true[:3, 3] + terminal.true[:3, :3] @ np.array([x, y, z])
+            p.resetBasePositionAndOrientation(ball, point.tolist(), [0, 0, 0, 1], physicsClientId=client)
+            points = p.getClosestPoints(terminal.body, ball, 0.01, physicsClientId=client)
+            return 1000 * (min(c[8] for c in points) + 0.0005)
+
+        assert gap_mm(0.006, 0.0, 0.0) == pytest.approx(2.5, abs=0.02)  # 5 mm square hole
+        assert gap_mm(0.006, 0.002, 0.0) == pytest.approx(0.5, abs=0.02)
+        assert gap_mm(0.006, 0.0, -0.002) == pytest.approx(0.5, abs=0.02)
+        assert gap_mm(0.010, 0.0, 0.0) == pytest.approx(2.0, abs=0.02)  # the back, 12 mm in
+        assert gap_mm(0.0005, 0.0035, 0.0) == pytest.approx(0.0, abs=0.02)  # on the chamfer's face
+        assert gap_mm(0.0005, 0.0, 0.0035) == pytest.approx(0.0, abs=0.02)
+    finally:
+        world.close()
