@@ -134,8 +134,10 @@ _GAINS = Gains()
 
 
 class InsertWire(_HoleSkill):
-    """Insert the held terminal into a hole: closed loop on the tactile force (ch. 4) or open
-    loop with the force as a collision monitor (§2.5.5)."""
+    """Insert the held terminal into a hole, closed loop on the tactile force or open loop.
+
+    Closed loop: the controller of thesis ch. 4 on the RNN's force; open loop: straight in,
+    the collision regressor watching (§2.5.5)."""
 
     NAME = "insert_wire"
     PARAMS = (
@@ -395,8 +397,10 @@ class InsertWire(_HoleSkill):
 
 
 class VerifyConnection(_HoleSkill, GripperSkill):
-    """Pull test: pull the held wire back gently; a clamped ferrule holds (the wrist feels the
-    pull), a loose one comes along. Passed: let go and retreat. Failed: still held, backed out."""
+    """Pull-test the inserted wire by its own sensing; let go only of a clamped one.
+
+    A clamped ferrule holds (the wrist feels the pull), a loose one comes along. Passed: let
+    go and retreat. Failed: still held, backed out."""
 
     NAME = "verify_connection"
     PARAMS = (
