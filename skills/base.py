@@ -21,14 +21,29 @@ Example::
 
 from __future__ import annotations
 
-from typing import ClassVar
+from typing import Any, ClassVar
+
+import numpy as np
 
 from wiring_bt.backend import RobotBackend
 from wiring_bt.errors import BackendError
 from wiring_bt.leaf import Leaf, SkillFailure
 from wiring_bt.motion import Motion
 
-__all__ = ["Skill", "SkillFailure"]
+__all__ = ["STALE_TACTILE_S", "Skill", "SkillFailure", "tactile_problem"]
+
+STALE_TACTILE_S = 0.2  # no new tactile frame for this long: the sensor is silent
+
+
+def tactile_problem(frame: Any, now_s: float) -> str | None:
+    """What is wrong with a tactile frame at robot time ``now_s``, or None: not valid (NaN or
+    marked so), or nothing new for more than STALE_TACTILE_S."""
+    if not frame.valid or not np.all(np.isfinite(frame.taxels_n)):
+        return "no valid frame (NaN or marked invalid)"
+    silent_s = now_s - frame.time_s
+    if silent_s > STALE_TACTILE_S:
+        return f"nothing new for {silent_s:.2f} s"
+    return None
 
 
 class Skill(Leaf):

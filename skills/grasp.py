@@ -16,7 +16,7 @@ import numpy as np
 from wiring_bt.backend import Pose
 from wiring_bt.registry import Param
 
-from .base import SkillFailure
+from .base import SkillFailure, tactile_problem
 from .motion import GripperSkill, MotionSkill
 
 TACTILE_SETTLE_S = 0.1  # four 25 ms samples after the fingers stopped
@@ -111,13 +111,10 @@ class VerifyGrasp(MotionSkill):
         frame = self.backend.tactile()
         # Whatever the failure, the grasp is undone, so the wire stays on its rack and a
         # retry starts from open fingers; the reason names what failed.
-        if not frame.valid or not np.all(np.isfinite(frame.taxels_n)):
+        problem = tactile_problem(frame, self.clock.now_s)
+        if problem:
             yield from self._undo(retract_m)
-            raise SkillFailure("tactile sensor: no valid frame (NaN or marked invalid), cannot verify the grasp")
-        silent_s = self.clock.now_s - frame.time_s
-        if silent_s > 0.2:
-            yield from self._undo(retract_m)
-            raise SkillFailure(f"tactile sensor: nothing new for {silent_s:.2f} s, cannot verify the grasp")
+            raise SkillFailure(f"tactile sensor: {problem}, cannot verify the grasp")
         p_good = float(good_probability(load_classifier(weights or None), frame.taxels_n)[0])
         threshold = threshold or trained_threshold(weights or None)
         self.context.events.emit(
@@ -181,7 +178,7 @@ class PlaceWire(MotionSkill, GripperSkill):
         except Unreachable as exc:
             raise SkillFailure(f"cannot reach the place to put the wire down: {exc.reason}") from None
         # Where the arm really is (encoders), not where it was told to go.
-        reached = self.motion.frame_pose(self.backend.joint_state().positions_rad)
+        reached = self.measured_tcp()
         off_m = float(np.linalg.norm(reached[:3, 3] - target[:3, 3]))
         cos = (np.trace(reached[:3, :3].T @ target[:3, :3]) - 1) / 2
         off_deg = float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))

@@ -35,12 +35,11 @@ import numpy as np
 from wiring_bt.backend import Pose
 from wiring_bt.registry import REQUIRED, Param
 
-from .base import SkillFailure
+from .base import SkillFailure, tactile_problem
 from .insert_control import Gains, InsertionController
 from .motion import GripperSkill, MotionSkill
 
 TARE_SETTLE_S = 0.3  # still before the pad is tared and the wrist's bias read
-STALE_TACTILE_S = 0.2  # no new tactile frame for this long: the sensor is silent
 BACK_OFF_SPEED_M_S = 0.01
 TRACE_EVERY = 10  # an insert.trace event (debug) every this many ticks
 
@@ -113,21 +112,15 @@ class _HoleSkill(MotionSkill):
             raise SkillFailure("wire_in_gripper: expected correct_pose's measured pose of the wire in the gripper")
         return matrix
 
-    def measured_tcp(self) -> np.ndarray:
-        """The TCP where the encoders say it is."""
-        return self.motion.frame_pose(self.backend.joint_state().positions_rad)
-
     def wrist_force_world(self) -> np.ndarray:
         """The wrist F/T's force (what the world exerts on the tool), world frame, N."""
         hand = self.motion.frame_pose(self.backend.joint_state().positions_rad, frame="panda_hand")
         return hand[:3, :3] @ np.asarray(self.backend.wrist_wrench().force_n, dtype=float)
 
     def check_tactile(self, frame: Any, what: str) -> None:
-        if not frame.valid or not np.all(np.isfinite(frame.taxels_n)):
-            raise SkillFailure(f"tactile sensor: no valid frame (NaN or marked invalid) during {what}: stopped")
-        silent_s = self.clock.now_s - frame.time_s
-        if silent_s > STALE_TACTILE_S:
-            raise SkillFailure(f"tactile sensor: nothing new for {silent_s:.2f} s during {what}: stopped")
+        problem = tactile_problem(frame, self.clock.now_s)
+        if problem:
+            raise SkillFailure(f"tactile sensor: {problem} during {what}: stopped")
 
 
 _GAINS = Gains()

@@ -39,6 +39,10 @@ class MotionSkill(Skill):
         if self.motion is not None:
             self.motion.stop()
 
+    def measured_tcp(self) -> np.ndarray:
+        """(4, 4) the TCP where the joint encoders say it is (not where it was told to go)."""
+        return self.motion.frame_pose(self.backend.joint_state().positions_rad)
+
     def tcp_now(self) -> np.ndarray:
         """(4, 4) the TCP pose the executor last commanded."""
         return self.motion.frame_pose()

@@ -128,9 +128,7 @@ root:
     child:
       sequence:
         children:
-          - detect_terminal: {{wire: "{{connection.wire}}", views: 12, out: terminal_pose}}
-          - grasp_wire: {{pose: "{{terminal_pose}}", out: grasp_pose}}
-          - verify_grasp: {{}}
+          - subtree: grasp_until_good
           - retry:
               name: insert until held
               attempts: 2
