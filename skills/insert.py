@@ -267,7 +267,7 @@ class InsertWire(_HoleSkill):
                 yield
                 frame = self.backend.tactile()
                 self.check_tactile(frame, f"insertion into {terminal}")
-                estimator.feed(frame.taxels_n, frame.time_s)
+                new_frame = estimator.feed(frame.taxels_n, frame.time_s)
                 force = estimator.force_n
                 peak_n = max(peak_n, float(np.linalg.norm(force)))
                 tool = self.measured_tcp()
@@ -279,7 +279,7 @@ class InsertWire(_HoleSkill):
                 if np.linalg.norm(force) > max_force_n:
                     result = f"collision: {np.linalg.norm(force):.1f} N on the wire (more than {max_force_n:g} N)"
                     break
-                if collision_model is not None and estimator.fresh:
+                if collision_model is not None and new_frame:
                     magnitude = float(predict(collision_model, estimator.latest[None])[0, 0])
                     if magnitude > collision_n:
                         result = (

@@ -158,10 +158,10 @@ class EventLog:
             )
         elif event in ("for_each.item", "retry.attempt", "retry.attempt_failed", "for_each.outcome"):
             self._tabulate(event, fields)
-        if isinstance(fields.get("row"), Mapping):  # a skill's figures for its item's row
-            self._add_to_row(str(fields.get("node_path") or ""), fields["row"])
         elif event == "node.absorbed":  # an inverter made these failures a success: none of the run's
             self._withdraw(f"{fields.get('node_path')}/", round(self.clock.now_s, 6))
+        if isinstance(fields.get("row"), Mapping):  # a skill's figures for its item's row
+            self._add_to_row(str(fields.get("node_path") or ""), fields["row"])
         getattr(self._log, level if level in ("debug", "info", "warning", "error") else "info")(event, **fields)
 
     def _tabulate(self, event: str, fields: Mapping[str, Any]) -> None:

@@ -102,14 +102,12 @@ class ForceEstimator:
         self.baseline_n = np.zeros(16)
         self._frames: list[np.ndarray] = []
         self._last_time_s: float | None = None
-        self.fresh = False  # a frame came in since the last look at :attr:`latest`
         self.force_n = np.zeros(3)
         self.raw_n = np.zeros(3)
 
     @property
     def latest(self) -> np.ndarray:
         """The latest tared frame, (16,) N (zeros before the first)."""
-        self.fresh = False
         return self._frames[-1] if self._frames else np.zeros(16, dtype=np.float32)
 
     def tare(self, frames_n: np.ndarray, time_s: float) -> None:
@@ -129,7 +127,6 @@ class ForceEstimator:
         self._last_time_s = time_s
         tared = np.maximum(np.asarray(taxels_n, dtype=float) - self.baseline_n, 0.0)
         self._frames = [*self._frames[-(WINDOW - 1) :], tared.astype(np.float32)]
-        self.fresh = True
         if len(self._frames) == WINDOW:
             self.raw_n = predict(self.model, np.stack(self._frames)[None])[0].astype(float)
             self.force_n = thresholded(self.raw_n, self.thresholds_n)
