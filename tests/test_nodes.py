@@ -273,3 +273,26 @@ def test_repeat_and_force_decorators(tree_file, registry) -> None:
     )
     assert tick_to_end(tree, context) == Status.SUCCESS
     assert Scripted.log.count("start sequence/repeat/scripted") == 3
+
+
+def test_chance_draws_the_same_coins_for_a_seed_and_other_coins_for_another(tree_file, registry) -> None:
+    text = """
+        version: 1
+        root:
+          repeat:
+            count: 40
+            child: {force_success: {child: {chance: {p: 0.3, reason: tails}}}}
+        """
+
+    def tails(seed: int) -> list[str]:
+        tree, context = start(tree_file, registry, text)
+        context.seed = seed
+        assert tick_to_end(tree, context) == Status.SUCCESS
+        reasons = [f["reason"] for f in context.events.named("node.failure")]
+        assert all(r.startswith("tails (drew ") and r.endswith(", p = 0.3)") for r in reasons)
+        return reasons
+
+    first, again, other = tails(1), tails(1), tails(2)
+    assert first == again
+    assert first != other
+    assert 15 < len(first) < 40  # about 28 of 40 come up tails

@@ -111,6 +111,52 @@ def _parser() -> argparse.ArgumentParser:
     )
     train.add_argument("model", nargs="?", metavar="MODEL", help="detector, grasp-classifier, ...")
     train.add_argument("options", nargs=argparse.REMAINDER, help="the model's options")
+
+    campaign = sub.add_parser(
+        "campaign",
+        help="run many seeded episodes of a tree on Ray, with figures and a report",
+        description="Run one episode per seed (as `wiring-bt run` would) on Ray: an embedded local "
+        "cluster, or the one at --address. Every finished episode is appended to DIR/episodes.jsonl "
+        "at once; DIR/campaign.json and DIR/report.html hold the figures. The last line printed is "
+        "campaign.json on one line.",
+        epilog="Exit status: 0 every seed ran (whatever its result), 1 an episode ended in ERROR "
+        "(crash, limit, lost worker), 2 invalid input, 130 interrupted (--resume goes on).",
+    )
+    campaign.add_argument("tree", metavar="TREE", help="tree file, or the name of a bundled tree")
+    campaign.add_argument(
+        "--seeds", required=True, metavar="A-B", help="seeds to run: A-B inclusive, N, or a comma list"
+    )
+    campaign.add_argument(
+        "--inject",
+        action="append",
+        default=[],
+        metavar="FAULT[:k=v,...]",
+        help="a fault for every episode (repeatable)",
+    )
+    campaign.add_argument("--scene", help="scene preset or scene file (default: the tree's)")
+    campaign.add_argument("--backend", help="backend name (default: the tree's backend.kind, else pybullet)")
+    campaign.add_argument(
+        "--workers", type=int, metavar="N", help="episodes at once (default: the cores, or the cluster's CPUs)"
+    )
+    campaign.add_argument(
+        "--address", metavar="HOST:PORT", help="join this Ray cluster (token auth, Ray 2.60) instead of an embedded one"
+    )
+    campaign.add_argument(
+        "--out", type=_out_path, metavar="DIR", help="campaign directory (default: logs/<UTC time>-<tree>-campaign)"
+    )
+    campaign.add_argument(
+        "--resume", action="store_true", help="go on with DIR: run only the seeds it has not recorded"
+    )
+    campaign.add_argument(
+        "--max-time",
+        type=float,
+        metavar="SECONDS",
+        help="wall-clock limit per episode: past it the episode's worker is stopped and the episode "
+        "recorded as ERROR (unlike run's --max-time, which is robot time)",
+    )
+
+    report = sub.add_parser("report", help="rebuild a campaign's campaign.json and report.html")
+    report.add_argument("dir", metavar="DIR", type=Path, help="the campaign directory (holds episodes.jsonl)")
     return parser
 
 
@@ -349,6 +395,67 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_campaign(args: argparse.Namespace) -> int:
+    from .campaign import Campaign, CampaignOptions, parse_seeds
+
+    options = CampaignOptions(
+        tree=resolve_tree(args.tree),
+        seeds=parse_seeds(args.seeds),
+        inject=args.inject,
+        scene=args.scene,
+        backend=args.backend,
+        workers=args.workers,
+        address=args.address,
+        out_dir=args.out,
+        resume=args.resume,
+        max_time_s=args.max_time,
+    )
+    campaign = Campaign(options)
+    skipped = len(options.seeds) - len(campaign.todo)
+    if skipped:
+        where = display_path(campaign.out_dir)
+        print(f"resuming {where}: {skipped} seed(s) already recorded, {len(campaign.todo)} to run")
+    result = campaign.run()
+    print(campaign_table(result.figures))
+    print(f"  record: {display_path(result.out_dir)} (report.html, campaign.json, episodes.jsonl, runs/)")
+    if result.interrupted:
+        print("  interrupted: `--resume` with the same flags runs the seeds not yet recorded", file=sys.stderr)
+    print(json.dumps(result.figures, separators=(",", ":")))
+    return result.exit_code
+
+
+def campaign_table(figures: dict) -> str:
+    """The headline figures of a campaign as a few readable lines."""
+
+    def rate(r: dict) -> str:
+        if not r["total"]:
+            return "-"
+        low, high = r["wilson95"]
+        return f"{r['ok']}/{r['total']} ({100 * r['rate']:.0f} %, 95 % CI {100 * low:.0f}-{100 * high:.0f} %)"
+
+    counts = ", ".join(f"{k} {v}" for k, v in figures["status_counts"].items()) or "none"
+    lines = [f"episodes {figures['episodes']}: {counts}", f"  success      {rate(figures['success'])}"]
+    if figures["connections"]["total"]:
+        lines.append(f"  connections  {rate(figures['connections'])}")
+    robot = figures["robot_s_per_episode"]
+    if robot["n"]:
+        lines.append(f"  robot time   median {robot['median']:.1f} s, p90 {robot['p90']:.1f} s per episode")
+    for r in figures["failure_reasons"][:5]:
+        lines.append(f"  {r['count']:>4} x {r['reason']}")
+    return "\n".join(lines)
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from .campaign_figures import EPISODES_FILE, REPORT_FILE, write_figures
+
+    if not (args.dir / EPISODES_FILE).is_file():
+        raise UserError(f"{args.dir}: no {EPISODES_FILE} here (not a campaign directory)")
+    figures = write_figures(args.dir)
+    print(campaign_table(figures))
+    print(f"wrote {display_path(args.dir / REPORT_FILE)}")
+    return 0
+
+
 def _cmd_schema(args: argparse.Namespace) -> int:
     print(json.dumps(tree_schema(), indent=2))
     return 0
@@ -361,6 +468,8 @@ _COMMANDS = {
     "skills": _cmd_skills,
     "schema": _cmd_schema,
     "train": _cmd_train,
+    "campaign": _cmd_campaign,
+    "report": _cmd_report,
 }
 
 

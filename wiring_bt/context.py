@@ -117,6 +117,7 @@ class RunContext:
         motion: the motion layer (kinematics, trajectories), where the backend has a robot.
         resources: anything else skills share (loaded models, ...), by name.
         scope: where the tree is (the current for_each item, the innermost retry attempt).
+        seed: the run's seed (the world's draw; leaves that draw chances derive theirs from it).
     """
 
     clock: Clock = field(default_factory=Clock)
@@ -127,3 +128,4 @@ class RunContext:
     motion: Any = None
     resources: dict[str, Any] = field(default_factory=dict)
     scope: ScopeStack = field(default_factory=ScopeStack)
+    seed: int = 0

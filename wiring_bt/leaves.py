@@ -1,10 +1,13 @@
-"""The utility leaves of DESIGN §3: succeed, fail, wait (robot time), set, check, log."""
+"""The utility leaves of DESIGN §3: succeed, fail, wait (robot time), set, check, log, and
+chance (a seeded coin, to rehearse recovery and campaigns on the clock alone)."""
 
 from __future__ import annotations
 
+import zlib
 from collections.abc import Iterator, Mapping
 from typing import Any
 
+import numpy as np
 from py_trees.common import Status
 
 from .blackboard import MissingKey
@@ -108,4 +111,24 @@ class Log(Leaf):
         self.context.events.emit("log.message", node_path=self.node_path, message=message, level=level)
 
 
-BUILTIN_LEAVES: tuple[type[Leaf], ...] = (Succeed, Fail, Wait, SetValue, Check, Log)
+class Chance(Leaf):
+    """Succeed with probability p, else fail: a seeded coin to rehearse recovery on the clock."""
+
+    NAME = "chance"
+    PARAMS = (
+        Param("p", "float", REQUIRED, "probability of success", minimum=0.0, maximum=1.0),
+        Param("reason", "str", "the coin came up tails", "the failure reason recorded"),
+    )
+    _rng: np.random.Generator | None = None
+
+    def run(self, p: float, reason: str) -> None:
+        # One stream per node and run seed: the same seed draws the same coins whatever
+        # else runs beside it (a campaign's worker count, another tree's nodes).
+        if self._rng is None:
+            self._rng = np.random.default_rng([self.context.seed, zlib.crc32(self.node_path.encode())])
+        draw = float(self._rng.random())
+        if draw >= p:
+            raise SkillFailure(f"{reason} (drew {draw:.2f}, p = {p:g})")
+
+
+BUILTIN_LEAVES: tuple[type[Leaf], ...] = (Succeed, Fail, Wait, SetValue, Check, Log, Chance)

@@ -174,6 +174,7 @@ class Runner:
             events=events,
             backend=backend,
             faults=prepared.plan,
+            seed=int(prepared.config.seed),
         )
         started_utc = datetime.now(timezone.utc).isoformat(timespec="seconds")
         wall0 = time.perf_counter()

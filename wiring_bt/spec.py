@@ -67,6 +67,7 @@ class TreeSpec:
     backend: dict[str, Any]
     blackboard: dict[str, Any]
     version: int = FORMAT_VERSION
+    files: tuple[Path, ...] = ()  # the tree file and every file it includes (resolved)
 
     def reachable(self) -> Iterator[NodeSpec]:
         """Every node the root can reach, subtrees expanded (each subtree body once)."""
@@ -296,7 +297,8 @@ def load_tree(path: str | Path, registry: Registry | None = None, backend_kind: 
         raise TreeError(parser.problems)
     doc = main.doc
     subtrees, subtree_locs = dict(main.subtrees), dict(main.subtree_locs)
-    _load_includes(parser, main, subtrees, subtree_locs, [path.resolve()], {path.resolve()})
+    loaded = {path.resolve()}
+    _load_includes(parser, main, subtrees, subtree_locs, [path.resolve()], loaded)
 
     if main.root is None and "root" not in doc:
         parser.problem(doc.loc, "missing 'root:' (the node the tree starts from)")
@@ -326,6 +328,7 @@ def load_tree(path: str | Path, registry: Registry | None = None, backend_kind: 
             subtrees=subtrees,
             backend=backend,
             blackboard=blackboard,
+            files=(path.resolve(), *sorted(loaded - {path.resolve()})),
         )
         if _check_size(parser, spec):
             _check_blackboard(parser, spec)
