@@ -9,7 +9,8 @@ the same run, on the same machine:
 
 Reports the wall time of each, ``overhead_ratio`` = (2) / (1) and ``speedup_2_workers`` =
 (2) / (3), and checks that the campaign's rows say what the plain runs said (status and
-reason per seed). Last line: {"speedup_2_workers": ..., "overhead_ratio": ..., "episodes": ...}.
+reason per seed; ``rows_unlike_plain_runs`` lists the seeds that did not, by worker
+count). Last line: {"speedup_2_workers": ..., "overhead_ratio": ..., "episodes": ...}.
 Targets (issue 12): speed-up >= 1.7 on 2 cores, overhead <= 1.10.
 """
 
@@ -50,7 +51,8 @@ def main() -> None:
             print(f"plain s{seed}: {summary['status']}  {time.perf_counter() - t0:.0f} s", file=sys.stderr)
         sequential_s = time.perf_counter() - t0
 
-        timings = {}
+        timings: dict[int, float] = {}
+        mismatched: dict[int, list[int]] = {}
         for workers in (1, 2):
             t0 = time.perf_counter()
             done = wiring_bt(
@@ -62,7 +64,10 @@ def main() -> None:
                 sys.exit(f"campaign --workers {workers} failed ({done.returncode}): {done.stderr[-2000:]}")
             rows = [json.loads(line) for line in (work / f"w{workers}" / "episodes.jsonl").read_text().splitlines()]
             same = all(plain[r["seed"]] == (r["status"], r["reason"]) for r in rows) and len(rows) == episodes
-            print(f"campaign --workers {workers}: {timings[workers]:.1f} s, rows as the plain runs: {same}", file=sys.stderr)
+            print(
+                f"campaign --workers {workers}: {timings[workers]:.1f} s, rows as the plain runs: {same}",
+                file=sys.stderr,
+            )
             if not same:
                 sys.exit("the campaign's rows differ from the plain runs")
     finally:
@@ -87,6 +92,7 @@ def main() -> None:
                 "workers_1_s": round(timings[1], 1),
                 "workers_2_s": round(timings[2], 1),
                 "runs_ok": ok,
+                "rows_unlike_plain_runs": mismatched,
             }
         )
     )

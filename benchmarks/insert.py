@@ -153,16 +153,9 @@ def force_mae(grasps: int, seed: int) -> dict:
     }
 
 
-def wilson(successes: int, n: int, z: float = 1.96) -> list[float]:
-    if n == 0:
-        return [0.0, 1.0]
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * ((p * (1 - p) + z * z / (4 * n)) / n) ** 0.5 / (1 + z * z / n)
-    return [round(centre - half, 3), round(centre + half, 3)]
-
-
 def main() -> None:
+    from wiring_bt.campaign_figures import wilson
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=50, help="episodes per row (default 50)")
     parser.add_argument("--workers", type=int, default=2)
@@ -190,7 +183,8 @@ def main() -> None:
         done = [r for r in every if r["reached"]]  # the rate is of insertions tried
         ok = sum(r["ok"] for r in done)
         figures[row] = round(ok / len(done), 3) if done else None
-        figures[f"{row}_ci95"] = wilson(ok, len(done))
+        interval = wilson(ok, len(done)) or (0.0, 1.0)
+        figures[f"{row}_ci95"] = [round(x, 3) for x in interval]
         figures[f"{row}_inserted_of"] = [len(done), len(every)]
         stopped: dict[str, int] = {}
         for r in every:

@@ -51,3 +51,19 @@ def test_missing_weights_name_the_command_that_makes_them(tmp_path) -> None:
 
     with pytest.raises(FileNotFoundError, match=r"run `wiring-bt train force-regressor`"):
         load_rnn(str(tmp_path / "none.pt"))
+
+
+def test_inference_runs_on_one_thread_whatever_the_machine() -> None:
+    # torch's CPU reductions depend on the thread count; a seed's run must not.
+    import torch
+
+    from skills.learning.checkpoint import INFERENCE_THREADS
+    from skills.learning.force_regressor import load_collision
+
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        load_collision()
+        assert torch.get_num_threads() == INFERENCE_THREADS == 1
+    finally:
+        torch.set_num_threads(before)

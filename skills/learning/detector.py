@@ -30,6 +30,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from .checkpoint import fix_inference_threads
 from .loop import BIN_RAD, CLASS_BAD, CLASS_GOOD, K_BINS, NUM_CLASSES, NUM_EXPANDED, f_u2o
 
 __all__ = [
@@ -320,6 +321,7 @@ def save_detector(model: TerminalDetector, path: Path, metadata: dict[str, Any] 
 
 @functools.lru_cache(maxsize=4)
 def _load_cached(path: str) -> TerminalDetector:
+    fix_inference_threads()
     checkpoint = torch.load(path, map_location="cpu", weights_only=True)
     if checkpoint.get("stride") != STRIDE or not math.isclose(checkpoint.get("bin_rad", 0.0), BIN_RAD):
         raise ValueError(
