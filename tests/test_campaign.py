@@ -59,13 +59,14 @@ def write_tree(folder: Path, wait_s: float = 0.5, name: str = "coin.yaml") -> Pa
     return path
 
 
-def campaign(*args: str, cwd: Path, timeout: float = 240) -> subprocess.CompletedProcess:
+def campaign(*args: str, cwd: Path, timeout: float = 240, env: dict | None = None) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "wiring_bt", "campaign", *args],
         cwd=cwd,
         capture_output=True,
         text=True,
         timeout=timeout,
+        env={**os.environ, **(env or {})},
     )
 
 
@@ -204,9 +205,54 @@ def test_an_episode_that_crashes_its_worker_is_an_error_and_the_others_finish(tm
     assert figures["status_counts"]["ERROR"] == 2
 
 
+def test_a_cluster_that_dies_under_the_campaign_ends_it_with_the_cause(tmp_path):
+    write_tree(tmp_path, wait_s=400.0)  # a few seconds of wall time per episode
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "wiring_bt",
+            "campaign",
+            "coin.yaml",
+            *("--seeds", "0-7", "--workers", "2", "--out", "camp"),
+        ],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(read_episodes(tmp_path / "camp")) < 1:
+        time.sleep(0.2)
+    table = subprocess.run(["ps", "-eo", "pid,ppid,comm"], capture_output=True, text=True).stdout.splitlines()[1:]
+    raylets = [
+        int(p)
+        for p, ppid, *args in (line.split(None, 2) for line in table)
+        if int(ppid) == proc.pid and "raylet" in args[0]
+    ]
+    assert raylets, "the embedded raylet is a child of the campaign"
+    for pid in raylets:
+        os.kill(pid, signal.SIGKILL)  # as a node lost to the OOM killer would be
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1, err
+    assert "the Ray cluster is gone" in err and "--resume runs them" in err
+    rows = read_episodes(tmp_path / "camp")
+    seeds = [r["seed"] for r in rows]
+    assert len(seeds) == len(set(seeds)) < 8
+    lost = [r for r in rows if r["status"] == "ERROR"]
+    assert lost and all(r["reason"].startswith("lost its worker: the embedded Ray's") for r in lost)
+    # The seeds not run are not recorded: --resume (tested above) runs them.
+
+
 def test_an_episode_past_the_wall_clock_limit_is_stopped_and_recorded_as_error(tmp_path):
     write_tree(tmp_path, wait_s=20000.0)  # tens of seconds of wall time
-    done = campaign("coin.yaml", "--seeds", "0-1", "--workers", "2", "--out", "camp", "--max-time", "3", cwd=tmp_path)
+    # RAY_ADDRESS (or a stale ray_current_cluster file) pointing at no cluster: an embedded
+    # campaign starts its own all the same.
+    done = campaign(
+        *("coin.yaml", "--seeds", "0-1", "--workers", "2", "--out", "camp", "--max-time", "3"),
+        cwd=tmp_path,
+        env={"RAY_ADDRESS": "127.0.0.2:1"},
+    )
     assert done.returncode == 1, done.stderr
     rows = read_episodes(tmp_path / "camp")
     assert [r["status"] for r in rows] == ["ERROR", "ERROR"]
@@ -218,23 +264,37 @@ def test_a_standing_head_given_by_address_runs_the_campaign(tmp_path, twenty):
         pytest.skip("the ray command is not installed")
     port = free_port()
     env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
-    start = ["ray", "start", "--head", f"--port={port}", "--node-ip-address=127.0.0.2", "--num-cpus=2"]
-    started = subprocess.run(
+    # --block in a session of its own: the head and its workers end with that session, and no
+    # `ray stop` (which stops every Ray on the machine, a user's campaign included) is needed.
+    start = ["ray", "start", "--head", "--block", f"--port={port}", "--node-ip-address=127.0.0.2", "--num-cpus=2"]
+    head = subprocess.Popen(
         [*start, "--include-dashboard=false", "--disable-usage-stats"],
-        capture_output=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
         text=True,
         env=env,
-        timeout=120,
+        start_new_session=True,
     )
-    assert started.returncode == 0, started.stderr
     try:
+        said = []
+        for line in head.stdout:  # the head is up when it says so
+            said.append(line)
+            if "Ray runtime started" in line:
+                break
+        else:
+            pytest.fail("the head did not start:\n" + "".join(said))
         # The tree lives in a folder the workers are never told about: it travels with the tasks.
         write_tree(tmp_path / "elsewhere")
         done = campaign(
             "elsewhere/coin.yaml", "--seeds", "0-5", "--address", f"127.0.0.2:{port}", "--out", "camp", cwd=tmp_path
         )
     finally:
-        subprocess.run(["ray", "stop", "--force"], capture_output=True, env=env, timeout=120)
+        os.killpg(head.pid, signal.SIGTERM)
+        try:
+            head.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            os.killpg(head.pid, signal.SIGKILL)  # the whole session: head, raylet and workers
+            head.wait(timeout=30)
     assert done.returncode == 0, done.stderr
     rows = without_wall(read_episodes(tmp_path / "camp"))
     embedded = without_wall(read_episodes(twenty["root"] / "two"))

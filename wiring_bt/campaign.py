@@ -45,6 +45,7 @@ from .spec import display_path
 LOOPBACK_NODE_IP = "127.0.0.2"  # Ray leaves this one alone (it rewrites 127.0.0.1)
 MAX_SEEDS = 100_000
 CANCEL_GRACE_S = 20.0  # how long cancelled episodes get to halt, brake and stop safely
+LOST_GRACE_S = 5.0  # how long episodes still running on a cluster that died get to report
 POLL_S = 0.5  # how often the driver looks at stop requests and wall-clock limits
 
 
@@ -259,6 +260,7 @@ class Campaign:
         self.out_dir = options.out_dir or _default_out_dir(prepared.spec.name)
         self.recorded = self._check_out_dir()
         self.todo = [s for s in options.seeds if s not in self.recorded]
+        self.lost: str | None = None  # why the cluster went away under the campaign, if it did
 
     def _check_out_dir(self) -> set[int]:
         out, options = self.out_dir, self.options
@@ -335,6 +337,9 @@ class Campaign:
             else:
                 workers = options.workers or os.cpu_count() or 1
                 ray.init(
+                    # "local": always a new cluster of our own, never one that ray_current_cluster
+                    # or RAY_ADDRESS points at (a user's standing head, or a stale file of one)
+                    address="local",
                     num_cpus=workers,
                     include_dashboard=False,
                     log_to_driver=False,
@@ -363,6 +368,7 @@ class Campaign:
         pending = list(self.todo)
         running: dict[Any, tuple[int, float]] = {}
         timed_out: set[int] = set()
+        lost_at = 0.0
         rows = read_episodes(self.out_dir)
         ok = sum(r["status"] == "SUCCESS" for r in rows)
         bar = tqdm(
@@ -402,31 +408,36 @@ class Campaign:
         interrupted = False
         with catch() as stop:
             while pending or running:
-                while pending and len(running) < workers and not stop.is_set():
+                while pending and len(running) < workers and not stop.is_set() and self.lost is None:
                     seed = pending.pop(0)
                     job = EpisodeJob(self.bundle, seed, tuple(options.inject), options.backend)
                     running[task.remote(episode_ref, job)] = (seed, time.monotonic())
                 if stop.is_set():
                     interrupted = True
                     break
+                if self.lost is not None and (not running or time.monotonic() - lost_at > LOST_GRACE_S):
+                    break  # the rest of the running ones are not recorded: --resume runs them
                 ready, _ = ray.wait(list(running), num_returns=1, timeout=POLL_S)
                 for ref in ready:
                     seed, started = running.pop(ref)
                     wall = time.monotonic() - started
                     try:
                         result = ray.get(ref)
-                    except (TaskCancelledError, WorkerCrashedError):
-                        if stop.is_set():
-                            continue  # interrupted with the campaign: not recorded, rerun on --resume
-                        if seed in timed_out:
-                            why = f"ran past --max-time {options.max_time_s:g} s (wall clock); its worker was stopped"
-                        else:
-                            why = "its worker process died while running it (a segfault, out of memory, or killed)"
-                        result = EpisodeResult(error_row(seed, why, wall))
                     except RayError as exc:
                         if stop.is_set():
-                            continue
-                        result = EpisodeResult(error_row(seed, _task_error(exc), wall))
+                            continue  # interrupted with the campaign: not recorded, rerun on --resume
+                        gone = self._cluster_gone(exc)
+                        if gone is not None:
+                            if self.lost is None:
+                                self.lost, lost_at = gone, time.monotonic()
+                            why = f"lost its worker: {gone}"
+                        elif seed in timed_out:
+                            why = f"ran past --max-time {options.max_time_s:g} s (wall clock); its worker was stopped"
+                        elif isinstance(exc, (TaskCancelledError, WorkerCrashedError)):
+                            why = "its worker process died while running it (a segfault, out of memory, or killed)"
+                        else:
+                            why = _task_error(exc)
+                        result = EpisodeResult(error_row(seed, why, wall))
                     if result.row["status"] == "INTERRUPTED" and not stop.is_set():
                         # Stopped from outside (a signal to the worker): an error of the campaign.
                         result.row["status"] = "ERROR"
@@ -454,7 +465,31 @@ class Campaign:
                     else:
                         record(seed, result)  # it finished before the cancel reached it
         bar.close()
+        if self.lost is not None and pending:
+            say(f"the Ray cluster is gone ({self.lost}); {len(pending)} seed(s) not run: --resume runs them")
         return interrupted
+
+    def _cluster_gone(self, exc: BaseException) -> str | None:
+        """Why nothing more can run, if so: our own raylet died, or (embedded) a process of
+        the one-node cluster did. A standing cluster may lose a node and go on."""
+        from ray.exceptions import LocalRayletDiedError, NodeDiedError
+
+        if isinstance(exc, LocalRayletDiedError):
+            return "this machine's raylet died"
+        if self.options.address:
+            return None
+        if isinstance(exc, NodeDiedError):
+            return "the embedded Ray's node died"
+        try:  # Ray has no public call for its own processes; the driver's Node knows them
+            import ray
+
+            node = ray._private.worker._global_node
+            dead = node.dead_processes() if node is not None else []
+        except Exception:
+            return None
+        if not dead:
+            return None
+        return "the embedded Ray's " + ", ".join(f"{name} exited ({proc.returncode})" for name, proc in dead)
 
     def _write_run(self, seed: int, files: dict[str, bytes]) -> None:
         """The episode's run directory, replaced whole (a rerun after --resume overwrites)."""
