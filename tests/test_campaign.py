@@ -70,6 +70,31 @@ def campaign(*args: str, cwd: Path, timeout: float = 240, env: dict | None = Non
     )
 
 
+def campaign_under_way(folder: Path, rows: int) -> subprocess.Popen:
+    """``wiring-bt campaign coin.yaml --seeds 0-7 --workers 2 --out camp`` started in
+    ``folder``, returned once ``rows`` episodes are recorded."""
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "wiring_bt",
+            "campaign",
+            "coin.yaml",
+            *("--seeds", "0-7", "--workers", "2"),
+            "--out",
+            "camp",
+        ],
+        cwd=folder,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(read_episodes(folder / "camp")) < rows:
+        time.sleep(0.2)
+    return proc
+
+
 def without_wall(rows: list[dict]) -> dict[int, dict]:
     return {row["seed"]: {k: v for k, v in row.items() if k != "wall_s"} for row in rows}
 
@@ -127,24 +152,7 @@ def test_the_rows_are_the_same_with_one_worker_and_with_two(twenty):
 
 def test_a_campaign_stopped_by_ctrl_c_resumes_with_no_seed_missing_and_none_twice(tmp_path):
     write_tree(tmp_path, wait_s=100.0)  # a second or so of wall time per episode
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "wiring_bt",
-            "campaign",
-            "coin.yaml",
-            *("--seeds", "0-7", "--workers", "2", "--out", "camp"),
-        ],
-        cwd=tmp_path,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    episodes = tmp_path / "camp" / "episodes.jsonl"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and (not episodes.exists() or len(read_episodes(tmp_path / "camp")) < 2):
-        time.sleep(0.2)
+    proc = campaign_under_way(tmp_path, rows=2)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
@@ -207,23 +215,7 @@ def test_an_episode_that_crashes_its_worker_is_an_error_and_the_others_finish(tm
 
 def test_a_cluster_that_dies_under_the_campaign_ends_it_with_the_cause(tmp_path):
     write_tree(tmp_path, wait_s=400.0)  # a few seconds of wall time per episode
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "wiring_bt",
-            "campaign",
-            "coin.yaml",
-            *("--seeds", "0-7", "--workers", "2", "--out", "camp"),
-        ],
-        cwd=tmp_path,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and len(read_episodes(tmp_path / "camp")) < 1:
-        time.sleep(0.2)
+    proc = campaign_under_way(tmp_path, rows=1)
     table = subprocess.run(["ps", "-eo", "pid,ppid,comm"], capture_output=True, text=True).stdout.splitlines()[1:]
     raylets = [
         int(p)
