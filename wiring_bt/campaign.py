@@ -475,7 +475,7 @@ class Campaign:
         from ray.exceptions import LocalRayletDiedError, NodeDiedError
 
         if isinstance(exc, LocalRayletDiedError):
-            return "this machine's raylet died"
+            return "this machine's raylet died" if self.options.address else "the embedded Ray's raylet died"
         if self.options.address:
             return None
         if isinstance(exc, NodeDiedError):
