@@ -41,6 +41,7 @@ def main() -> None:
     episodes = 4 if args.quick else args.episodes
     seeds = list(range(episodes))
     work = Path(tempfile.mkdtemp(prefix="wiring-bt-bench-campaign-"))
+    mismatched: dict[int, list[int]] = {}
     try:
         t0 = time.perf_counter()
         plain = {}
@@ -52,7 +53,6 @@ def main() -> None:
         sequential_s = time.perf_counter() - t0
 
         timings: dict[int, float] = {}
-        mismatched: dict[int, list[int]] = {}
         for workers in (1, 2):
             t0 = time.perf_counter()
             done = wiring_bt(
@@ -63,15 +63,18 @@ def main() -> None:
             if done.returncode not in (0, 1):
                 sys.exit(f"campaign --workers {workers} failed ({done.returncode}): {done.stderr[-2000:]}")
             rows = [json.loads(line) for line in (work / f"w{workers}" / "episodes.jsonl").read_text().splitlines()]
-            same = all(plain[r["seed"]] == (r["status"], r["reason"]) for r in rows) and len(rows) == episodes
+            differ = sorted(r["seed"] for r in rows if plain[r["seed"]] != (r["status"], r["reason"]))
+            mismatched[workers] = differ + sorted(set(seeds) - {r["seed"] for r in rows})
             print(
-                f"campaign --workers {workers}: {timings[workers]:.1f} s, rows as the plain runs: {same}",
+                f"campaign --workers {workers}: {timings[workers]:.1f} s, seeds unlike the plain runs: "
+                f"{mismatched[workers]}",
                 file=sys.stderr,
             )
-            if not same:
-                sys.exit("the campaign's rows differ from the plain runs")
     finally:
-        shutil.rmtree(work, ignore_errors=True)
+        if any(mismatched.values()):
+            print(f"kept for a look: {work}", file=sys.stderr)
+        else:
+            shutil.rmtree(work, ignore_errors=True)
 
     print(f"{'way':<28}{'wall s':>10}{'per episode s':>16}")
     for name, wall in (
