@@ -35,10 +35,10 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, TextIO
 
-from .campaign_figures import EPISODES_FILE, FIGURES_FILE, read_episodes, write_figures
+from .campaign_figures import EPISODES_FILE, read_episodes, read_settings, write_figures
 from .errors import UserError
 from .record import safe_name
-from .runner import EXIT_FAILURE, EXIT_INTERRUPTED, RunOptions, prepare
+from .runner import EXIT_FAILURE, EXIT_INTERRUPTED, RunOptions, check_out_dir, prepare
 from .signals import catch
 from .spec import display_path
 
@@ -264,20 +264,15 @@ class Campaign:
 
     def _check_out_dir(self) -> set[int]:
         out, options = self.out_dir, self.options
-        if out.exists() and not out.is_dir():
-            raise UserError(f"--out {out}: exists and is not a directory")
+        check_out_dir(out)
         rows = read_episodes(out, repair=options.resume) if out.is_dir() else []
         if rows and not options.resume:
             raise UserError(
                 f"{display_path(out)} already holds a campaign ({len(rows)} episodes): "
                 "--resume to run the seeds it lacks, or give another --out"
             )
-        figures_path = out / FIGURES_FILE
-        if options.resume and figures_path.exists():
-            try:
-                before = json.loads(figures_path.read_text()).get("settings", {})
-            except (OSError, json.JSONDecodeError):
-                before = {}
+        if options.resume:
+            before = read_settings(out) or {}
             for key in ("tree_digest", "backend", "scene", "faults"):
                 if key in before and before[key] != self.settings[key]:
                     what = "the tree or a file it includes changed" if key == "tree_digest" else f"{key} differs"
@@ -305,7 +300,7 @@ class Campaign:
         figures["interrupted"] = interrupted
         if interrupted:
             code = EXIT_INTERRUPTED
-        elif any(row["status"] == "ERROR" for row in read_episodes(out)):
+        elif figures["status_counts"].get("ERROR"):
             code = EXIT_FAILURE
         else:
             code = 0

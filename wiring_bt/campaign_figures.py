@@ -65,6 +65,21 @@ def _spread(values: Iterable[float | None]) -> dict[str, Any]:
     }
 
 
+def _fault_text(fault: dict[str, Any]) -> str:
+    """A summary's fault entry (``Fault.as_dict`` plus ``acted``) as it was injected."""
+    from .faults import Fault
+
+    return str(Fault(fault["name"], {k: v for k, v in fault.items() if k not in ("name", "acted")}))
+
+
+def read_settings(out_dir: Path) -> dict[str, Any] | None:
+    """The settings recorded in a campaign's ``campaign.json``, if it has a readable one."""
+    try:
+        return json.loads((out_dir / FIGURES_FILE).read_text(encoding="utf-8")).get("settings")
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
 def _rate(ok: int, total: int) -> dict[str, Any]:
     interval = wilson(ok, total)
     return {
@@ -121,8 +136,7 @@ def campaign_figures(rows: Sequence[dict[str, Any]], settings: dict[str, Any] | 
     faults: dict[str, dict[str, int]] = {}
     for r in rows:
         for f in r.get("faults") or []:
-            args = ",".join(f"{k}={v}" for k, v in f.items() if k not in ("name", "acted"))
-            entry = faults.setdefault(f"{f.get('name')}:{args}" if args else str(f.get("name")), {"episodes": 0})
+            entry = faults.setdefault(_fault_text(f), {"episodes": 0})
             entry["episodes"] += 1
             entry["acted_in"] = entry.get("acted_in", 0) + (int(f.get("acted", 0)) > 0)
     reshape = [r["reshape"] for r in rows if r.get("reshape")]
@@ -184,22 +198,12 @@ def write_figures(out_dir: Path, settings: dict[str, Any] | None = None, with_re
     """
     rows = read_episodes(out_dir)
     path = out_dir / FIGURES_FILE
-    if settings is None and path.exists():
-        try:
-            settings = json.loads(path.read_text(encoding="utf-8")).get("settings")
-        except (OSError, json.JSONDecodeError):
-            settings = None
+    if settings is None:
+        settings = read_settings(out_dir)
     if not settings and rows:  # campaign.json gone: what the rows themselves say
         first = rows[0]
         settings = {key: first.get(key) for key in ("tree", "backend", "scene")}
-        settings["faults"] = sorted(
-            {
-                ":".join(
-                    filter(None, [f["name"], ",".join(f"{k}={v}" for k, v in f.items() if k not in ("name", "acted"))])
-                )
-                for f in first.get("faults") or []
-            }
-        )
+        settings["faults"] = sorted({_fault_text(f) for f in first.get("faults") or []})
     figures = campaign_figures(rows, settings)
     _write_atomic(path, json.dumps(figures, indent=2) + "\n")
     if with_report:

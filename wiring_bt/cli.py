@@ -426,17 +426,12 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
 
 def campaign_table(figures: dict) -> str:
     """The headline figures of a campaign as a few readable lines."""
-
-    def rate(r: dict) -> str:
-        if not r["total"]:
-            return "-"
-        low, high = r["wilson95"]
-        return f"{r['ok']}/{r['total']} ({100 * r['rate']:.0f} %, 95 % CI {100 * low:.0f}-{100 * high:.0f} %)"
+    from .report import rate_text
 
     counts = ", ".join(f"{k} {v}" for k, v in figures["status_counts"].items()) or "none"
-    lines = [f"episodes {figures['episodes']}: {counts}", f"  success      {rate(figures['success'])}"]
+    lines = [f"episodes {figures['episodes']}: {counts}", f"  success      {rate_text(figures['success'], 0)}"]
     if figures["connections"]["total"]:
-        lines.append(f"  connections  {rate(figures['connections'])}")
+        lines.append(f"  connections  {rate_text(figures['connections'], 0)}")
     robot = figures["robot_s_per_episode"]
     if robot["n"]:
         lines.append(f"  robot time   median {robot['median']:.1f} s, p90 {robot['p90']:.1f} s per episode")

@@ -119,17 +119,22 @@ def _tr(*cells: str | tuple[str, str], row_id: str | None = None) -> str:
     return "".join(out) + "</tr>"
 
 
+def rate_text(rate: dict[str, Any], digits: int = 1) -> str:
+    """``ok/total = r % (95 % CI lo–hi %)`` of a rate entry; '-' for no trials."""
+    if not rate["total"]:
+        return "-"
+    low, high = rate["wilson95"]
+    form = f"{{:.{digits}f}}"
+    return (
+        f"{rate['ok']}/{rate['total']} = {form.format(100 * rate['rate'])} % "
+        f"(95 % CI {form.format(100 * low)}–{form.format(100 * high)} %)"
+    )
+
+
 def _fmt(value: Any, form: str | None = None) -> str:
     if value is None:
         return "-"
     return (form or ("{:.1f}" if abs(value) >= 10 else "{:.2f}")).format(value)
-
-
-def _rate_text(rate: dict[str, Any]) -> str:
-    if not rate["total"]:
-        return "-"
-    low, high = rate["wilson95"]
-    return f"{rate['ok']}/{rate['total']} = {100 * rate['rate']:.1f} % (95 % CI {100 * low:.1f}–{100 * high:.1f} %)"
 
 
 def render_report(rows: Sequence[dict[str, Any]], figures: dict[str, Any]) -> str:
@@ -162,8 +167,8 @@ def render_report(rows: Sequence[dict[str, Any]], figures: dict[str, Any]) -> st
     counts = ", ".join(f"{k} {v}" for k, v in figures["status_counts"].items())
     table = [
         ("episodes", f"{figures['episodes']} (seeds {figures['seeds'][0]}–{figures['seeds'][1]}): {counts}"),
-        ("episode success", _rate_text(figures["success"])),
-        ("connections", _rate_text(figures["connections"])),
+        ("episode success", rate_text(figures["success"])),
+        ("connections", rate_text(figures["connections"])),
     ]
     for key, title in (
         ("robot_s_per_episode", "robot time per episode"),
