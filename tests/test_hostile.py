@@ -260,6 +260,10 @@ def _signalled(tmp_path: Path, signum: int, after_s: float) -> tuple[int, dict, 
         while not (tmp_path / "run" / "events.jsonl").exists() and time.monotonic() < deadline:
             time.sleep(0.02)
         time.sleep(0.3)
+    elif after_s == 0:  # the moment the run directory appears (a fixed delay races the interpreter's start)
+        deadline = time.monotonic() + 30
+        while not (tmp_path / "run").exists() and time.monotonic() < deadline:
+            time.sleep(0.001)
     else:
         time.sleep(after_s)
     child.send_signal(signum)
@@ -284,7 +288,7 @@ def test_a_signal_during_a_run_halts_it_and_writes_the_record_naming_the_signal(
 
 
 def test_ctrl_c_in_the_first_moments_still_leaves_a_complete_record(tmp_path) -> None:
-    code, summary, err = _signalled(tmp_path, signal.SIGINT, after_s=0.15)
+    code, summary, err = _signalled(tmp_path, signal.SIGINT, after_s=0.0)
     assert code == 130, err
     assert "Traceback" not in err
     assert summary["status"] == "INTERRUPTED" and summary["reason"] == "interrupted (Ctrl-C, SIGINT)"
