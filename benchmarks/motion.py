@@ -5,7 +5,11 @@ limits (so every one is reachable); each solve starts from PANDA_HOME_RAD with t
 restarts. The baseline, measured in the same run, is one bare DLS iteration (FK, Jacobian,
 log6, 6x6 solve); the ratio says how many iterations' worth a solve costs, whatever the
 machine. Ruckig: random 7-DoF problems (half from a moving start) within the default
-limits, the offline calculation alone and through ``plan_joint``.
+limits, the offline calculation alone and through ``plan_joint``. The path check against the
+switchgear cell model (table, rack, four terminal blocks; the robot's own hulls): per
+configuration (random ones, all pairs) and per planned joint move (home to a random
+reachable pose above the table, sampled as the executor checks it), against the same
+baseline.
 
     python benchmarks/motion.py [--quick] [--seed N]
 
@@ -27,6 +31,7 @@ import pinocchio as pin
 import ruckig
 
 from wiring_bt.motion import Kinematics, Limits, Unreachable, plan_joint, plan_linear
+from wiring_bt.motion.collision import CellBody, CollisionModel
 from wiring_bt.robot import PANDA_HOME_RAD
 
 TARGET_IK_MEDIAN_US = 500.0
@@ -110,6 +115,43 @@ def bench_ruckig(problems: list[tuple], limits: Limits) -> list[float]:
     return times
 
 
+def switchgear_cell() -> list[CellBody]:
+    """The switchgear scene's cell model as the simulator gives it (nominal poses)."""
+    from sim.backend import PyBulletBackend
+    from wiring_bt.backend import BackendConfig
+    from wiring_bt.faults import FaultPlan
+
+    backend = PyBulletBackend(BackendConfig(kind="pybullet", scene="switchgear", seed=0))
+    backend.start(FaultPlan())
+    try:
+        return backend.cell_model()
+    finally:
+        backend.close()
+
+
+def bench_collision(
+    kin: Kinematics, rng: np.random.Generator, count: int
+) -> tuple[list[float], list[float], list[int]]:
+    """(µs per configuration, ms per joint move, samples per move) of the path check."""
+    model = CollisionModel(cell=switchgear_cell())
+    configs = rng.uniform(kin.lower_rad, kin.upper_rad, size=(count, 7))
+    per_q = [time_us(lambda q=q: model.touching(q, 0.02)) for q in configs]
+    per_move, samples = [], []
+    tcp = kin.frame_pose(PANDA_HOME_RAD)
+    limits = Limits.panda()
+    for _ in range(max(10, count // 20)):
+        target = tcp.copy()
+        target[:3, 3] = [rng.uniform(0.3, 0.6), rng.uniform(-0.3, 0.3), rng.uniform(0.15, 0.45)]
+        try:
+            goal = kin.ik(target, PANDA_HOME_RAD)
+        except Unreachable:
+            continue
+        path = plan_joint(PANDA_HOME_RAD, goal, limits)
+        per_move.append(time_us(lambda path=path: model.check(path, 0.02)) / 1e3)
+        samples.append(int(np.ceil(path.duration_s / 0.01)))
+    return per_q, per_move, samples
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="100 IK poses, 200 Ruckig problems (a smoke run)")
@@ -140,6 +182,8 @@ def main() -> None:
     line_target[:3, 3] += [0.06, 0.06, -0.05]
     line_ms = [time_us(lambda: plan_linear(kin, PANDA_HOME_RAD, line_target)) / 1e3 for _ in range(lines)]
 
+    collision_us, collision_ms, collision_samples = bench_collision(kin, rng, problems_count)
+
     ik_median = statistics.median(ik_us)
     ik_rate = ik_solved / poses
     ruckig_median = statistics.median(ruckig_us)
@@ -158,6 +202,11 @@ def main() -> None:
         "plan_joint_checked_median_us": round(checked_median, 1),
         "plan_joint_vs_ruckig_ratio": round(plan_median / ruckig_median, 2),
         "plan_linear_10cm_median_ms": round(line_median, 2),
+        "collision_check_per_config_median_us": round(statistics.median(collision_us), 1),
+        "collision_check_vs_iteration_ratio": round(statistics.median(collision_us) / iteration_us, 2),
+        "collision_check_per_move_median_ms": round(statistics.median(collision_ms), 2),
+        "collision_check_moves": len(collision_ms),
+        "collision_check_samples_per_move_median": int(statistics.median(collision_samples)),
         "ik_poses": poses,
         "ruckig_problems": problems_count,
         "seed": args.seed,
@@ -180,6 +229,14 @@ def main() -> None:
         ("plan_joint (Ruckig + wrapping)", us(plan_us), "", ""),
         ("plan_joint with position-limit check", us(checked_us), "", ""),
         (f"plan_linear, 10 cm at 5 cm/s ({lines} runs)", (f"{line_median:.2f} ms", ""), "", ""),
+        ("path check, one configuration (all pairs)", us(collision_us), "", ""),
+        ("path check / one iteration", (f"{statistics.median(collision_us) / iteration_us:.2f}", ""), "", ""),
+        (
+            f"path check, a joint move from home ({len(collision_ms)} moves)",
+            (f"{statistics.median(collision_ms):.2f} ms", f"{np.percentile(collision_ms, 90):.2f} ms"),
+            "",
+            "",
+        ),
     ]
     for name, (median, p90), success, target in rows:
         print(f"{name:<46}{median:>12}{p90:>12}{success:>10}   {target}")

@@ -33,13 +33,15 @@ from wiring_bt.backend import (
 )
 from wiring_bt.errors import BackendError, UserError
 from wiring_bt.faults import FaultPlan, Scope
+from wiring_bt.motion.collision import CellBody
 from wiring_bt.robot import panda_urdf
 
 from .camera import CameraSpec, MountedCamera, black_frame, look_at
 from .faults import APPROACH_LIFT_M, ApproachError, FaultEffects, check_plan
 from .grasp import SNAG_MIN_SPEED_M_S, Grasp, apply_snag, held_link, set_pad_friction
+from .obstacle import Obstacle
 from .poses import link_com_pose, matrix
-from .scene import Draw, Scene, build_scene, load_scene_file, rot_x, transform
+from .scene import BLOCK_WALL_M, Draw, Scene, build_scene, load_scene_file, rot_x, transform
 from .tactile import PadContact, TactileSensor, TactileSpec, line_contacts
 from .terminal import Clamp, ClampSpec
 from .truth import grasp_and_ferrule, true_grasp_pose, wire_ends
@@ -74,6 +76,7 @@ class PyBulletBackend:
             "rope_tangle",
             "bad_grasp",
             "detection_miss",
+            "collision",
         }
     )
     default_scene: ClassVar[str] = "switchgear"
@@ -107,6 +110,10 @@ class PyBulletBackend:
         self.clamps: dict[str, Clamp] = {}
         self._clamp_events: list[tuple[str, dict[str, Any]]] = []
         self._kinematics: Any = None  # Pinocchio, for a bad grasp's approach error (made when needed)
+        self._torques: np.ndarray | None = None  # until the first step
+        self._wrist_reaction: np.ndarray | None = None
+        self._hand_velocities: dict[int, np.ndarray] = {}  # each hand link's COM velocity, last tick
+        self._hand_accelerations: dict[int, np.ndarray] = {}  # ... and its mean acceleration over it
         self.scene: Scene | None = None
 
     @classmethod
@@ -182,6 +189,9 @@ class PyBulletBackend:
             for name, terminal in scene.terminals.items()
         }
         self._clamp_events: list[tuple[str, dict[str, Any]]] = []
+        self._obstacles = [Obstacle(fault, c, robot.body) for fault in faults.named("collision")]
+        self._released = False  # the scope's wire was let go: moving away now is a retreat
+        self._tcp_track: list[np.ndarray] = []  # the last three TCP positions, one per tick
         # Let the world settle (wires onto the rack), then put every wire to sleep.
         for _ in range(int(0.3 / self.time_step_s)):
             p.stepSimulation(physicsClientId=c)
@@ -210,6 +220,7 @@ class PyBulletBackend:
         self._choose_time_step()
         substeps = max(1, round(period_s / self.time_step_s))
         start, goal = self._arm_previous, self._arm_target
+        torques, reaction = np.zeros(7), np.zeros(6)
         for k in range(substeps):
             # The servo interpolates between setpoints, as a real controller does, so
             # the joints see a ramp rather than a step every tick.
@@ -218,6 +229,26 @@ class PyBulletBackend:
             self._apply_slip()
             p.stepSimulation(physicsClientId=c)
             self._time_s += self.time_step_s
+            torques += [s[3] for s in p.getJointStates(self.robot.body, self.robot.arm_joints, physicsClientId=c)]
+            reaction += p.getJointState(self.robot.body, self.wrist_joint, physicsClientId=c)[2]
+        # The joint torques as a sensor sampled every sub-step and averaged over the tick:
+        # a position motor changes a joint's velocity within one sub-step, so the last
+        # sub-step's torque alone misses the inertial part (measured: 24 N·m off RNEA on
+        # joint 1 in a plain joint move; the mean is within 0.3 N·m of it).
+        self._torques = torques / substeps
+        # The wrist F/T likewise: the last sub-step alone carries a velocity step's whole
+        # impulse (a motion starting read 12 N on a free hand; the mean reads the hand's
+        # inertia, < 2 N).
+        self._wrist_reaction = reaction / substeps
+        velocities = {
+            link: np.array(p.getLinkState(self.robot.body, link, computeLinkVelocity=1, physicsClientId=c)[6])
+            for link in self._hand_links
+        }
+        self._hand_accelerations = {
+            link: (v - self._hand_velocities[link]) / period_s if link in self._hand_velocities else np.zeros(3)
+            for link, v in velocities.items()
+        }
+        self._hand_velocities = velocities
         self._arm_previous = goal.copy()
         self._update_grasp()
         if self.scene is not None and self.clamps:
@@ -232,6 +263,26 @@ class PyBulletBackend:
         if self._time_s >= self._next_wake_check:
             self._manage_sleep()
             self._next_wake_check = self._time_s + ACTIVE_WIRE_CHECK_S
+        if self._obstacles:
+            self._move_obstacles()
+
+    def _move_obstacles(self) -> None:
+        """``collision``: each obstacle watches the hand (sim/obstacle.py)."""
+        tcp = self.tcp_pose()[:3, 3]
+        self._tcp_track = [*self._tcp_track[-2:], tcp]
+        if len(self._tcp_track) < 3:
+            return
+        a, b, c = self._tcp_track
+        velocity = (c - b) / self.period_s
+        acceleration = (c - 2 * b + a) / self.period_s**2
+        scope = self.effects.scope
+        phase = "transport" if self._grasp is not None else "retreat" if self._released else "approach"
+        speed = max(
+            abs(s[1]) for s in p.getJointStates(self.robot.body, self.robot.arm_joints, physicsClientId=self.client)
+        )
+        for obstacle in self._obstacles:
+            for what, fields in obstacle.update(self._time_s, scope, phase, tcp, velocity, acceleration, speed):
+                self.effects.acted(obstacle.fault, what, **fields)
 
     def time_s(self) -> float:
         return self._time_s
@@ -311,7 +362,12 @@ class PyBulletBackend:
 
     def joint_state(self) -> JointState:
         states = p.getJointStates(self.robot.body, self.robot.arm_joints, physicsClientId=self.client)
-        return JointState(np.array([s[0] for s in states]), np.array([s[1] for s in states]), self._time_s)
+        return JointState(
+            np.array([s[0] for s in states]),
+            np.array([s[1] for s in states]),
+            self._time_s,
+            None if self._torques is None else self._torques.copy(),
+        )
 
     def command_joints(self, positions_rad: np.ndarray) -> None:
         target = np.asarray(positions_rad, dtype=float)
@@ -432,6 +488,8 @@ class PyBulletBackend:
             grasp.slip_fault = None
 
     def _release(self) -> None:
+        if self._grasp is not None:
+            self._released = True
         self._grasp = None
         self._stopped_since = None
 
@@ -549,20 +607,27 @@ class PyBulletBackend:
         self.tactile_sensor.tare(self.pad_contacts())
 
     def wrist_wrench(self) -> Wrench:
-        """The wrist F/T sensor in the flange frame, with the hand's weight compensated."""
+        """The wrist F/T sensor in the flange frame, with the hand's weight compensated: the mean
+        of the sub-steps of the last tick, as a sensor sampled faster than the control period."""
         c = self.client
-        reaction = np.array(p.getJointState(self.robot.body, self.wrist_joint, physicsClientId=c)[2])
+        if self._wrist_reaction is None:  # before the first step
+            reaction = np.array(p.getJointState(self.robot.body, self.wrist_joint, physicsClientId=c)[2])
+        else:
+            reaction = self._wrist_reaction
         flange = self.link_pose("panda_hand")
         # The joint sensor reports what the hand subtree exerts on its parent, in the
         # hand's frame; the weight of the hand, fingers and pads is removed (tool
-        # compensation, as the thesis' F/T was "cleared out by the biases").
+        # compensation, as the thesis' F/T was "cleared out by the biases"), and so is the
+        # force that accelerates them (dynamic tool compensation, from each link's mean
+        # acceleration over the tick: a bad grasp's approach error swinging the hand read
+        # 11 N on a free hand without it).
         weight_force = np.zeros(3)
         weight_torque = np.zeros(3)
         origin = flange[:3, 3]
         for link in self._hand_links:
             mass = p.getDynamicsInfo(self.robot.body, link, physicsClientId=c)[0]
             com = np.array(p.getLinkState(self.robot.body, link, physicsClientId=c)[0])
-            gravity = np.array([0.0, 0.0, -9.81 * mass])
+            gravity = mass * (np.array([0.0, 0.0, -9.81]) - self._hand_accelerations.get(link, np.zeros(3)))
             weight_force += gravity
             weight_torque += np.cross(com - origin, gravity)
         rotation = flange[:3, :3]
@@ -624,6 +689,8 @@ class PyBulletBackend:
         old = self.effects.scope
         if (scope.wire, scope.attempt) != (old.wire, old.attempt):
             self._hand_captures = 0
+        if scope.wire != old.wire:
+            self._released = False
         self.effects.scope = scope
 
     def take_events(self) -> list[tuple[str, dict[str, Any]]]:
@@ -692,6 +759,27 @@ class PyBulletBackend:
             # Presenting the wire to the side camera: TCP z down, x towards +x (the grasp's turn).
             poses["inspection"] = Pose.from_matrix(transform(rot_x(math.pi), inspection["tcp"]))
         return poses
+
+    def cell_model(self) -> list[CellBody]:
+        """The cell's static bodies as the cell model knows them (DESIGN §5): the table, the
+        rack and each terminal block as a box at its nominal pose, from the scene file; not
+        where the seed really put the blocks, and no holes (a wire goes into one only under
+        the servo, which the path check does not plan)."""
+        config = self.scene_config
+        table = config["table"]["size"]
+        bodies = [CellBody("table", tuple(table), transform(np.eye(3), [0.35, 0.0, -table[2] / 2]))]
+        if "rack" in config:
+            rack = config["rack"]
+            bodies.append(CellBody("rack", tuple(rack["size"]), transform(np.eye(3), rack["center"])))
+        rail = config.get("din_rail")
+        if rail and self.scene is not None:
+            depth = rail["hole_depth"] + BLOCK_WALL_M
+            outer = rail["hole_size"] + 2 * BLOCK_WALL_M
+            for name, terminal in self.scene.terminals.items():
+                centre = terminal.nominal.copy()  # x into the block from the mouth
+                centre[:3, 3] += centre[:3, 0] * depth / 2
+                bodies.append(CellBody(f"terminal block {name}", (depth, outer, outer), centre))
+        return bodies
 
     @property
     def robot_urdf(self) -> Path:

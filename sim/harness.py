@@ -23,10 +23,11 @@ class World(Driver):
         inject: Sequence[str] = (),
         backend_class: type[PyBulletBackend] = PyBulletBackend,
         options: dict | None = None,
+        guarded: bool = False,
     ):
         backend = backend_class(BackendConfig(kind="pybullet", scene=scene, seed=seed, options=options or {}))
         backend.start(parse_plan(inject))
-        super().__init__(backend)
+        super().__init__(backend, guarded=guarded)
 
     def pick(self, wire: str = "W1", force_n: float = 3.0, lift_m: float = 0.10, toward_tip_m: float = 0.0) -> None:
         """Open, go over the wire's grasp pose (43 mm behind the tip) where it really lies

@@ -313,6 +313,9 @@ def _wire_spec(entry: dict[str, Any], rack: dict[str, Any]) -> WireSpec:
     return maker(entry["name"], rgba)
 
 
+BLOCK_WALL_M = 0.004  # a terminal block's walls around the hole and its back
+
+
 def _terminal_block(client: int, hole_pose: np.ndarray, hole: float, depth: float, chamfer: float = 0.0) -> int:
     """A terminal block around a square hole: four walls and a back, one static body.
 
@@ -324,7 +327,7 @@ def _terminal_block(client: int, hole_pose: np.ndarray, hole: float, depth: floa
     the wall's true faces, its edges rounded by 1 mm. The chamfer is not drawn (the walls'
     pictures are boxes): no camera looks into the holes.
     """
-    wall, outer = 0.004, hole + 2 * 0.004
+    wall, outer = BLOCK_WALL_M, hole + 2 * BLOCK_WALL_M
     half, rim = hole / 2, hole / 2 + wall
     c = min(max(chamfer, 0.0), wall, depth)
     # One wall, hole side towards -v (v the wall's outward normal in the hole plane), as a

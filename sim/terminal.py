@@ -4,11 +4,13 @@ clamp line is held, up to the clamp's hold force; nothing else is.
 The cavity itself is geometry (:func:`sim.scene._terminal_block`: four walls and a back
 around a square hole): the ferrule and the wire collide with it. The clamp is a geometric
 test and a force-limited hold. Each tick, a ferrule at rest whose tip lies deeper than
-the clamp line with its inserted length inside the hole's cross-section (the walls'
-clearance) is held by one fixed constraint between the block and the ferrule, made where
+the clamp line, its axis in the bore from the line to the tip (:class:`FerruleInHole`:
+``in_bore``; a ferrule cocked in the bore is clamped, as a real spring clamp presses it
+against its bar), is held by one fixed constraint between the block and the ferrule, made where
 the ferrule is (nothing moves when it engages) and capped at ``hold_n``. Pulled harder than that, the
 ferrule slides in the clamp (the hold is re-anchored where it slid to, so it resists
-motion, never drags the ferrule back); once its tip is back above the line it is let go.
+motion, never drags the ferrule back); once its tip is back above the line (by half a
+millimetre: the spring's edge bears on a patch) it is let go.
 
 Corner cuts: a real push-in clamp presses on the ferrule all the way in, and a pushed
 ferrule passes it against some newtons of spring friction; here the clamp closes only on a
@@ -31,6 +33,10 @@ __all__ = ["Clamp", "ClampSpec", "FerruleInHole", "ferrule_in_hole"]
 
 SLIP_REANCHOR_M = 0.0002  # a held ferrule dragged this far has slid: the hold moves with it
 AT_REST_M_S = 0.002  # the clamp closes on a ferrule moving slower than this along the hole
+# A held ferrule is let go only when its tip is this far back above the clamp line: the
+# spring's edge bears on a patch of the ferrule, not a line (without it, a ferrule that
+# engaged at the line was let go again by the constraint's own 0.05 mm of give).
+RELEASE_BACK_M = 0.0005
 NEAR_M = 0.03  # ferrules whose tip is farther than this from a mouth are not looked at
 
 
@@ -55,29 +61,47 @@ class FerruleInHole:
         depth_m: how deep its tip is past the mouth (negative: still before it).
         lateral_m: the largest distance of its axis from the hole's, over its inserted length.
         inside: the inserted length lies within the cross-section (clear of the walls).
+        in_bore: its axis lies within the hole's cross-section from ``line_m`` (the clamp
+            line) to its tip: there, a ferrule can only be in the bore (the walls keep
+            everything else out), however it is cocked and however far PyBullet's soft
+            contacts let its surface sink into a wall under load (0.3 mm seen while pushed,
+            0.8 mm once let go). ``False`` when the tip is not past ``line_m``.
     """
 
     depth_m: float
     lateral_m: float
     inside: bool
+    in_bore: bool = False
 
 
 def ferrule_in_hole(
-    hole: np.ndarray, ferrule: np.ndarray, length_m: float, radius_m: float, hole_size_m: float
+    hole: np.ndarray,
+    ferrule: np.ndarray,
+    length_m: float,
+    radius_m: float,
+    hole_size_m: float,
+    line_m: float | None = None,
 ) -> FerruleInHole:
     """The ferrule (world pose of its root end, x out of the tip) against the hole (world
     pose of the mouth, x into the block). ``inside``: every point of its axis past the
-    mouth lies within half the hole less the ferrule's radius (+ 0.2 mm of contact give)."""
+    mouth lies within half the hole less the ferrule's radius (+ 0.2 mm of contact give);
+    ``in_bore``: see :class:`FerruleInHole` (needs ``line_m``)."""
     to_hole = np.linalg.inv(hole)
     root = (to_hole @ np.append(ferrule[:3, 3], 1.0))[:3]
     tip = (to_hole @ np.append(ferrule[:3, 3] + ferrule[:3, 0] * length_m, 1.0))[:3]
     depth = float(tip[0])
     if depth <= 0.0:
         return FerruleInHole(depth, float(np.linalg.norm(tip[1:])), False)
+
+    def axis_at(x: float) -> np.ndarray:  # where the axis crosses depth x (the root, if deeper)
+        return root if root[0] >= x else root + (tip - root) * ((x - root[0]) / (tip[0] - root[0]))
+
     # The inserted part: from where the axis crosses the mouth (or the root, if inside) to the tip.
-    start = root if root[0] >= 0.0 else root + (tip - root) * (-root[0] / (tip[0] - root[0]))
-    lateral = float(max(np.abs(start[1:]).max(), np.abs(tip[1:]).max()))
-    return FerruleInHole(depth, lateral, lateral <= hole_size_m / 2 - radius_m + 0.0002)
+    lateral = float(max(np.abs(axis_at(0.0)[1:]).max(), np.abs(tip[1:]).max()))
+    in_bore = False
+    if line_m is not None and depth >= line_m:
+        in_bore = float(max(np.abs(axis_at(line_m)[1:]).max(), np.abs(tip[1:]).max())) < hole_size_m / 2
+    return FerruleInHole(depth, lateral, lateral <= hole_size_m / 2 - radius_m + 0.0002, in_bore)
 
 
 @dataclass
@@ -102,7 +126,7 @@ class Clamp:
             wire = wires[self.wire]
             where = self._where(wire)
             self.depth_m = where.depth_m
-            if where.depth_m < self.spec.depth_m:
+            if where.depth_m < self.spec.depth_m - RELEASE_BACK_M:
                 events.append(("clamp.released", {"terminal": self.terminal, "wire": self.wire}))
                 self._release(client)
             else:
@@ -112,7 +136,7 @@ class Clamp:
             if np.linalg.norm(tips[name] - self.hole[:3, 3]) > NEAR_M + wire.spec.ferrule_length_m:
                 continue
             where = self._where(wire)
-            if where.depth_m >= self.spec.depth_m and where.inside and self._at_rest(client, wire):
+            if where.in_bore and self._at_rest(client, wire):
                 self._engage(client, name, wire)
                 self.depth_m = where.depth_m
                 depth_mm = round(1000 * where.depth_m, 2)
@@ -137,6 +161,7 @@ class Clamp:
             spec.ferrule_length_m,
             spec.ferrule_diameter_m / 2,
             self.hole_size_m,
+            self.spec.depth_m,
         )
 
     def _ferrule_in_block(self, client: int, wire: Wire) -> np.ndarray:

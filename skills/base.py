@@ -15,7 +15,7 @@ Example::
 
         def run(self, speed: float):
             handle = self.motion.move_joints(self.backend.home_rad, speed=speed)
-            while not handle.done:
+            while not handle.done:  # MotionSkill.follow(handle) also fails on a collision
                 yield
 """
 

@@ -83,5 +83,6 @@ class CorrectPose(MotionSkill):
         )
         if not ok:
             raise SkillFailure(f"outside the admissible region: {why}")
+        self.motion.hold_wire(measured.distance_m)  # the free end as measured, for path checks
         self.context.blackboard.set(out_wire, Pose.from_matrix(measured.matrix()))
         self.context.blackboard.set(out, Pose.from_matrix(correction_about_y(measured.angle_rad)))

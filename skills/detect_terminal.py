@@ -19,7 +19,8 @@ import numpy as np
 from wiring_bt.backend import Pose
 from wiring_bt.registry import REQUIRED, Param
 
-from .base import Skill, SkillFailure
+from .base import SkillFailure
+from .motion import MotionSkill
 from .perception.geometry import closest_point_to_rays, pixel_ray, project, terminal_pose
 
 DOWN = np.diag([1.0, -1.0, -1.0])  # a camera (or TCP) looking straight down, x along world x
@@ -66,7 +67,7 @@ def view_path(centre: np.ndarray, views: int, height_m: float, length_m: float, 
     return poses
 
 
-class DetectTerminal(Skill):
+class DetectTerminal(MotionSkill):
     """Find a wire's terminal from several hand-camera views; write its pose (eq. 2.5)."""
 
     NAME = "detect_terminal"
@@ -132,8 +133,7 @@ class DetectTerminal(Skill):
                 handle = self.motion.move_to_pose(camera_pose, frame="hand_camera")
             except Unreachable as exc:
                 raise SkillFailure(f"cannot place the hand camera over {wire}: {exc.reason}") from None
-            while not handle.done:
-                yield
+            yield from self.follow(handle)
             for _ in range(SETTLE_TICKS):
                 yield
             frame = backend.capture("hand")

@@ -78,6 +78,7 @@ class GraspWire(MotionSkill, GripperSkill):
         except Unreachable as exc:
             raise SkillFailure(f"cannot reach the grasp: {exc.reason}") from None
         yield from self.close_on_object(force_n)
+        self.motion.hold_wire(tip_to_grasp_m)
         self.context.blackboard.set(out, Pose.from_matrix(target))
 
 
@@ -131,6 +132,7 @@ class VerifyGrasp(MotionSkill):
     def _undo(self, retract_m: float) -> Iterator[None]:
         """Open first, then retract straight up, so the wire stays on its rack."""
         self.backend.command_gripper(0.02, 20.0)
+        self.motion.release_wire()
         yield from self.sleep(0.4)
         yield from self.move_by([0.0, 0.0, retract_m], speed_m_s=0.1)
 
@@ -141,6 +143,7 @@ class VerifyGrasp(MotionSkill):
 RELEASED_SHARE, RELEASED_FLOOR_N = 0.2, 0.6
 HELD_ABOVE_N = 1.0  # holding a wire: the pad reads at least this
 ARRIVED_WITHIN_M, ARRIVED_WITHIN_DEG = 0.002, 2.0
+OVER_THE_PLACE_M = 0.01  # the TCP this close above the place: it goes straight down
 
 
 class PlaceWire(MotionSkill, GripperSkill):
@@ -172,8 +175,14 @@ class PlaceWire(MotionSkill, GripperSkill):
         target[:3, 3] += np.asarray(offset_m, dtype=float)
         above = target.copy()
         above[2, 3] += approach_m
+        here = self.tcp_now()
+        # Already over the place, below the approach height (a lift that was stopped): straight
+        # down, rather than up first into whatever stopped it.
+        over = float(np.linalg.norm(here[:2, 3] - target[:2, 3])) < OVER_THE_PLACE_M
+        straight_down = over and target[2, 3] <= here[2, 3] <= above[2, 3] + OVER_THE_PLACE_M
         try:
-            yield from self.follow(self.motion.move_to_pose(above))
+            if not straight_down:
+                yield from self.follow(self.motion.move_to_pose(above))
             yield from self.follow(self.motion.move_linear(target, speed_m_s=0.05))
         except Unreachable as exc:
             raise SkillFailure(f"cannot reach the place to put the wire down: {exc.reason}") from None
@@ -187,6 +196,7 @@ class PlaceWire(MotionSkill, GripperSkill):
                 f"the arm stopped {1000 * off_m:.1f} mm, {off_deg:.1f}° from where the wire goes (blocked?): not let go"
             )
         self.backend.command_gripper(width_m, 20.0)
+        self.motion.release_wire()
         yield from self.wait_for_fingers()
         yield from self.sleep(TACTILE_SETTLE_S)
         opened = self._pad_load()

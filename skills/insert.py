@@ -262,90 +262,97 @@ class InsertWire(_HoleSkill):
         result = "timeout"
         step = None
         ticks = 0
-        try:
-            while True:
-                yield
-                frame = self.backend.tactile()
-                self.check_tactile(frame, f"insertion into {terminal}")
-                new_frame = estimator.feed(frame.taxels_n, frame.time_s)
-                force = estimator.force_n
-                peak_n = max(peak_n, float(np.linalg.norm(force)))
-                tool = self.measured_tcp()
-                depth = tip_depth(hole, tool, wire)
-                axial = -float(hole[:3, 0] @ (tool[:3, :3] @ force))  # pushing the wire back out
-                if depth > best_depth + 0.0002:
-                    best_depth, best_since, stall_peak_n = depth, self.clock.now_s, 0.0
-                stall_peak_n = max(stall_peak_n, axial)
-                if np.linalg.norm(force) > max_force_n:
-                    result = f"collision: {np.linalg.norm(force):.1f} N on the wire (more than {max_force_n:g} N)"
-                    break
-                if collision_model is not None and new_frame:
-                    magnitude = float(predict(collision_model, estimator.latest[None])[0, 0])
-                    if magnitude > collision_n:
+        # Touching on purpose: the arm's contact monitor stops only beyond twice the
+        # controller's own force limit (the controller stops first, with its reason).
+        with self.motion.expect_contact(2 * max_force_n):
+            try:
+                while True:
+                    yield
+                    frame = self.backend.tactile()
+                    self.check_tactile(frame, f"insertion into {terminal}")
+                    new_frame = estimator.feed(frame.taxels_n, frame.time_s)
+                    force = estimator.force_n
+                    peak_n = max(peak_n, float(np.linalg.norm(force)))
+                    tool = self.measured_tcp()
+                    depth = tip_depth(hole, tool, wire)
+                    axial = -float(hole[:3, 0] @ (tool[:3, :3] @ force))  # pushing the wire back out
+                    if depth > best_depth + 0.0002:
+                        best_depth, best_since, stall_peak_n = depth, self.clock.now_s, 0.0
+                    stall_peak_n = max(stall_peak_n, axial)
+                    if np.linalg.norm(force) > max_force_n:
+                        result = f"collision: {np.linalg.norm(force):.1f} N on the wire (more than {max_force_n:g} N)"
+                        break
+                    if collision_model is not None and new_frame:
+                        magnitude = float(predict(collision_model, estimator.latest[None])[0, 0])
+                        if magnitude > collision_n:
+                            result = (
+                                f"collision: the collision regressor reads {magnitude:.1f} N "
+                                f"(more than {collision_n:g} N), the tip {1000 * depth:.1f} mm in"
+                            )
+                            break
+                    ticks += 1
+                    if ticks % TRACE_EVERY == 0:
+                        self.context.events.emit(
+                            "insert.trace",
+                            level="debug",
+                            node_path=self.node_path,
+                            depth_mm=round(1000 * depth, 2),
+                            force_n=[round(float(v), 2) for v in force],
+                            raw_n=[round(float(v), 2) for v in estimator.raw_n],
+                            pad_n=round(float(frame.taxels_n.sum()), 2),
+                            errors=None if step is None else [round(float(v), 4) for v in step.errors],
+                            theta=None
+                            if step is None
+                            else [round(float(step.theta_y), 5), round(float(step.theta_z), 5)],
+                        )
+                    if mode == "closed_loop":
+                        step = controller.step(force, target, tip_depth(hole, target, wire))
+                        if step.done:
+                            result = "done"
+                            break
+                        target = step.target
+                    else:
+                        advance = min(
+                            speed_m_s * self.clock.period_s, max(0.0, depth_m - tip_depth(hole, target, wire))
+                        )
+                        target = target.copy()
+                        target[:3, 3] += hole[:3, 0] * advance
+                        if advance <= 0 and depth >= depth_m - 0.0005:
+                            result = "done"
+                            break
+                    lateral = math.hypot(
+                        float(force @ (tool[:3, :3].T @ hole[:3, 1])), float(force @ (tool[:3, :3].T @ hole[:3, 2]))
+                    )
+                    tool_depth = tip_depth(hole, target, wire)
+                    # A wire bowing between fingers and hole loads the fingers across the hole
+                    # while the tool keeps going: sensed as travel under a lasting lateral load.
+                    if lateral > 2 * gains["ball_theta"]:
+                        loaded_from = tool_depth if loaded_from is None else loaded_from
+                        if tool_depth - loaded_from > buckle_m:
+                            result = (
+                                f"buckling: the tool went {1000 * (tool_depth - loaded_from):.1f} mm on under "
+                                f"{lateral:.1f} N across the hole (the wire bowing between fingers and hole)"
+                            )
+                            break
+                    else:
+                        loaded_from = None
+                    if self.clock.now_s - best_since > stall_s:
                         result = (
-                            f"collision: the collision regressor reads {magnitude:.1f} N "
-                            f"(more than {collision_n:g} N), the tip {1000 * depth:.1f} mm in"
+                            f"collision: stalled {1000 * (depth_m - depth):.1f} mm short of depth for "
+                            f"{stall_s:g} s, pushed back with up to {stall_peak_n:.1f} N"
                         )
                         break
-                ticks += 1
-                if ticks % TRACE_EVERY == 0:
-                    self.context.events.emit(
-                        "insert.trace",
-                        level="debug",
-                        node_path=self.node_path,
-                        depth_mm=round(1000 * depth, 2),
-                        force_n=[round(float(v), 2) for v in force],
-                        raw_n=[round(float(v), 2) for v in estimator.raw_n],
-                        pad_n=round(float(frame.taxels_n.sum()), 2),
-                        errors=None if step is None else [round(float(v), 4) for v in step.errors],
-                        theta=None if step is None else [round(float(step.theta_y), 5), round(float(step.theta_z), 5)],
-                    )
-                if mode == "closed_loop":
-                    step = controller.step(force, target, tip_depth(hole, target, wire))
-                    if step.done:
-                        result = "done"
+                    if self.clock.now_s - began_s > timeout_s:
+                        result = f"timeout: {timeout_s:g} s, the tip {1000 * depth:.1f} mm in of {1000 * depth_m:.1f}"
                         break
-                    target = step.target
-                else:
-                    advance = min(speed_m_s * self.clock.period_s, max(0.0, depth_m - tip_depth(hole, target, wire)))
-                    target = target.copy()
-                    target[:3, 3] += hole[:3, 0] * advance
-                    if advance <= 0 and depth >= depth_m - 0.0005:
-                        result = "done"
+                    try:
+                        servo.track(target)
+                    except ServoRefused as exc:  # the controller asked for a step the arm cannot keep
+                        result = f"the servo refused the controller's step: {exc.reason}"
                         break
-                lateral = math.hypot(
-                    float(force @ (tool[:3, :3].T @ hole[:3, 1])), float(force @ (tool[:3, :3].T @ hole[:3, 2]))
-                )
-                tool_depth = tip_depth(hole, target, wire)
-                # A wire bowing between fingers and hole loads the fingers across the hole
-                # while the tool keeps going: sensed as travel under a lasting lateral load.
-                if lateral > 2 * gains["ball_theta"]:
-                    loaded_from = tool_depth if loaded_from is None else loaded_from
-                    if tool_depth - loaded_from > buckle_m:
-                        result = (
-                            f"buckling: the tool went {1000 * (tool_depth - loaded_from):.1f} mm on under "
-                            f"{lateral:.1f} N across the hole (the wire bowing between fingers and hole)"
-                        )
-                        break
-                else:
-                    loaded_from = None
-                if self.clock.now_s - best_since > stall_s:
-                    result = (
-                        f"collision: stalled {1000 * (depth_m - depth):.1f} mm short of depth for "
-                        f"{stall_s:g} s, pushed back with up to {stall_peak_n:.1f} N"
-                    )
-                    break
-                if self.clock.now_s - began_s > timeout_s:
-                    result = f"timeout: {timeout_s:g} s, the tip {1000 * depth:.1f} mm in of {1000 * depth_m:.1f}"
-                    break
-                try:
-                    servo.track(target)
-                except ServoRefused as exc:  # the controller asked for a step the arm cannot keep
-                    result = f"the servo refused the controller's step: {exc.reason}"
-                    break
-        except SkillFailure:
-            yield from self._back_off(servo, start)
-            raise
+            except SkillFailure:
+                yield from self._back_off(servo, start, 2 * max_force_n)
+                raise
         tool = self.measured_tcp()
         depth = tip_depth(hole, tool, wire)
         row = {
@@ -363,7 +370,7 @@ class InsertWire(_HoleSkill):
             errors=None if step is None else [round(float(v), 4) for v in step.errors],
         )
         if result != "done":
-            yield from self._back_off(servo, start)
+            yield from self._back_off(servo, start, 2 * max_force_n)
             raise SkillFailure(f"insertion into {terminal}: {result}")
         yield from self._settle(servo)
         self.context.blackboard.set(
@@ -383,10 +390,12 @@ class InsertWire(_HoleSkill):
                 return
             yield
 
-    def _back_off(self, servo: Any, start: np.ndarray) -> Iterator[None]:
-        """A controlled stop, then straight back out to where the push began."""
-        yield from self.follow(servo.stop())
-        yield from self.follow(self.motion.move_linear(start, speed_m_s=BACK_OFF_SPEED_M_S))
+    def _back_off(self, servo: Any, start: np.ndarray, force_n: float) -> Iterator[None]:
+        """A controlled stop, then straight back out to where the push began (a jammed
+        ferrule may drag: contact up to ``force_n`` is expected)."""
+        with self.motion.expect_contact(force_n):
+            yield from self.follow(servo.stop())
+            yield from self.follow(self.motion.move_linear(start, speed_m_s=BACK_OFF_SPEED_M_S))
 
 
 class VerifyConnection(_HoleSkill, GripperSkill):
@@ -401,12 +410,21 @@ class VerifyConnection(_HoleSkill, GripperSkill):
         Param(
             "pull_n",
             "float",
-            1.0,
+            3.0,
             "the pull that passes: well below the clamp's hold (tens of N), well above what a "
-            "loose ferrule resists (0.06 N measured), below where a clamped wire slides in a 3 N "
-            "grip (1.7 N measured for W2)",
+            "loose ferrule resists (0.06 N measured) or a ferrule wedged askew in the mouth held "
+            "(1.6 N seen), below where a clamped wire slides in the test's grip",
             minimum=0.2,
         ),
+        Param(
+            "grip_n",
+            "float",
+            8.0,
+            "squeeze this hard for the test (a 3 N grip lets a clamped W2 slide at 1.7 N)",
+            minimum=0.5,
+            maximum=20.0,
+        ),
+        Param("hold_n", "float", 3.0, "the grip to go back to when the test fails (grasp_wire's)", minimum=0.5),
         Param("pull_m", "float", 0.003, "pull back at most this far", minimum=0.0005, maximum=0.02),
         Param("speed_m_s", "float", 0.002, "pull speed", minimum=0.0005, maximum=0.02),
         Param("lift_m", "float", 0.03, "after letting go, rise this far off the wire", minimum=0.0, maximum=0.2),
@@ -427,6 +445,8 @@ class VerifyConnection(_HoleSkill, GripperSkill):
         self,
         insertion: Any,
         pull_n: float,
+        grip_n: float,
+        hold_n: float,
         pull_m: float,
         speed_m_s: float,
         lift_m: float,
@@ -438,24 +458,28 @@ class VerifyConnection(_HoleSkill, GripperSkill):
             raise SkillFailure("insertion: expected insert_wire's output")
         hole = insertion["hole"].matrix()
         axis = hole[:3, 0]
+        self.backend.command_gripper(0.0, grip_n)
+        yield from self.wait_for_fingers()
         yield from self.sleep(TARE_SETTLE_S)
         bias = self.wrist_force_world()
         start = self.tcp_now()
-        servo = self.motion.servo()
-        pulled_m, force_n, peak_n = 0.0, 0.0, 0.0
-        ticks = math.ceil(pull_m / (speed_m_s * self.clock.period_s))
-        for k in range(1, ticks + 1):
-            target = start.copy()
-            target[:3, 3] -= axis * min(pull_m, speed_m_s * self.clock.period_s * k)
-            servo.track(target)
-            yield
-            # The world pulls the tool back into the hole while the clamp holds.
-            force_n = float((self.wrist_force_world() - bias) @ axis)
-            peak_n = max(peak_n, force_n)
-            pulled_m = float(axis @ (start[:3, 3] - self.measured_tcp()[:3, 3]))
-            if force_n >= pull_n:
-                break
-        yield from self.follow(servo.stop())
+        # Pulling on a clamped wire is contact on purpose.
+        with self.motion.expect_contact(max(10.0, 3 * pull_n)):
+            servo = self.motion.servo()
+            pulled_m, force_n, peak_n = 0.0, 0.0, 0.0
+            ticks = math.ceil(pull_m / (speed_m_s * self.clock.period_s))
+            for k in range(1, ticks + 1):
+                target = start.copy()
+                target[:3, 3] -= axis * min(pull_m, speed_m_s * self.clock.period_s * k)
+                servo.track(target)
+                yield
+                # The world pulls the tool back into the hole while the clamp holds.
+                force_n = float((self.wrist_force_world() - bias) @ axis)
+                peak_n = max(peak_n, force_n)
+                pulled_m = float(axis @ (start[:3, 3] - self.measured_tcp()[:3, 3]))
+                if force_n >= pull_n:
+                    break
+            yield from self.follow(servo.stop())
         passed = peak_n >= pull_n
         figures = {"pull_n": round(peak_n, 2), "pull_mm": round(1000 * pulled_m, 2), "passed": passed}
         self.context.events.emit(
@@ -467,14 +491,19 @@ class VerifyConnection(_HoleSkill, GripperSkill):
         )
         self.context.blackboard.set(out, figures)
         if not passed:
+            # Back to the grasp's own grip: what the tactile models were trained on.
+            self.backend.command_gripper(0.0, hold_n)
+            yield from self.wait_for_fingers()
             back = start.copy()
             back[:3, 3] -= axis * 0.02
-            yield from self.follow(self.motion.move_linear(back, speed_m_s=0.01))
+            with self.motion.expect_contact(max(10.0, 3 * pull_n)):
+                yield from self.follow(self.motion.move_linear(back, speed_m_s=0.01))
             raise SkillFailure(
                 f"pull test: the wire came out with the fingers ({1000 * pulled_m:.1f} mm pulled, at most "
                 f"{peak_n:.2f} N of {pull_n:g} N): not clamped"
             )
         self.backend.command_gripper(width_m, 20.0)
+        self.motion.release_wire()
         yield from self.wait_for_fingers()
         # Up off the wire first (it leaves the fingers' gap at the bottom), then back along
         # the hole axis: backing out with the fingers around it would drag it out with them.

@@ -29,8 +29,12 @@ class MotionSkill(Skill):
     """Shared helpers: wait for a motion handle, stop the arm when halted."""
 
     def follow(self, handle: Any) -> Iterator[None]:
-        """Yield until the executor has finished ``handle``."""
+        """Yield until the executor has finished ``handle``; a contact that stopped it fails
+        the skill once the arm has backed off (the reason names the collision)."""
         while not handle.done:
+            failure = getattr(handle, "failure", None)
+            if failure and not handle.recovering:
+                raise SkillFailure(f"collision during {self.NAME}: {failure}")
             if handle.cancelled:
                 raise SkillFailure("motion was cancelled by another motion")
             yield
@@ -174,6 +178,8 @@ class OpenGripper(GripperSkill):
 
     def run(self, width_m: float, force_n: float) -> Iterator[None]:
         self.backend.command_gripper(width_m, force_n)
+        if self.motion is not None:
+            self.motion.release_wire()
         yield from self.wait_for_fingers()
 
 

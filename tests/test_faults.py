@@ -18,6 +18,7 @@ DESIGN_FAULTS = {
     "camera_blackout",
     "unreachable_target",
     "rope_tangle",
+    "collision",
 }
 
 

@@ -98,6 +98,9 @@ def test_a_misalignment_beyond_what_contact_corrects_fails_on_the_collision_and_
     assert row["status"] == "FAILURE" and "collision" in row["failure_reason"], row["failure_reason"]
     assert row["attempts_by_stage"]["insert until held"] == 3
     names = [e["event"] for e in events(tmp_path)]
+    # The controller found the collision with the tactile force and stopped itself; pushing
+    # against the block's face never tripped the arm's contact monitor.
+    assert "motion.collision" not in names
     assert "place.released" in names  # the wire put back on the rack, let go by the fingers' sensing
     truth = Inspected.final
     assert truth["held"] is None and truth["clamps"]["X1.1"] is None

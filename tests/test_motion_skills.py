@@ -59,7 +59,7 @@ def test_move_to_a_named_pose_then_home(tree_file, tmp_path) -> None:
         root:
           sequence:
             children:
-              - move_to: {pose: X1.2, offset_m: [0, -0.05, 0]}
+              - move_to: {pose: inspection, offset_m: [0, -0.05, 0]}
               - move_home: {}
         """,
         backend_class=Probe,
@@ -97,7 +97,7 @@ def test_a_timeout_halts_the_arm_with_a_controlled_stop(tree_file, tmp_path) -> 
         root:
           timeout:
             seconds: 1.0
-            child: {move_to: {pose: X1.4, offset_m: [0, -0.1, 0.1]}}
+            child: {move_to: {pose: W4, offset_m: [0, 0.1, 0.1], speed: 0.3}}
         """,
         backend_class=Probe,
     )

@@ -332,18 +332,22 @@ def test_the_wrist_reads_a_known_load_within_10_percent(world, load) -> None:
     at_rest = backend.wrist_wrench()
     assert np.linalg.norm(at_rest.force_n) < 0.05  # the hand's weight is compensated
     load = np.array(load)
-    for _ in range(60):
+    substep = backend._apply_slip  # called before every physics sub-step of a tick
+
+    def push() -> None:
+        substep()
         pad = backend.link_pose("tactile_pad")
-        for _ in range(4):
-            p.applyExternalForce(
-                backend.robot.body,
-                backend.pad_link,
-                load.tolist(),
-                pad[:3, 3].tolist(),
-                p.WORLD_FRAME,
-                physicsClientId=backend.client,
-            )
-            p.stepSimulation(physicsClientId=backend.client)
+        p.applyExternalForce(
+            backend.robot.body,
+            backend.pad_link,
+            load.tolist(),
+            pad[:3, 3].tolist(),
+            p.WORLD_FRAME,
+            physicsClientId=backend.client,
+        )
+
+    backend._apply_slip = push
+    w.wait(0.6)
     hand = backend.link_pose("panda_hand")
     measured_world = hand[:3, :3] @ backend.wrist_wrench().force_n
     assert np.linalg.norm(measured_world - load) <= 0.1 * np.linalg.norm(load)

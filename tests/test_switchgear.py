@@ -63,14 +63,16 @@ def test_a_clean_run_wires_every_connection(tmp_path) -> None:
         ("W3", "X1.3", "SUCCESS"),
     ]
     for row in rows:
-        assert row["insertion_mode"] == "closed_loop" and row["pull_force_n"] >= 1.0 and row["robot_s"] < 30
-        assert set(row["attempts_by_stage"]) == {"grasp until good", "insert until held"}
+        assert row["insertion_mode"] == "closed_loop" and row["pull_force_n"] >= 3.0 and row["robot_s"] < 30
+        assert set(row["attempts_by_stage"]) == {"grasp until good", "transport until clear", "insert until held"}
     truth = Inspected.final
     assert truth["clamps"] == {"X1.1": "W1", "X1.2": "W2", "X1.3": "W3", "X1.4": None}
     for wire, terminal in (("W1", "X1.1"), ("W2", "X1.2"), ("W3", "X1.3")):
         assert truth[(wire, terminal)].depth_m > 0.009
     measured = [e for e in events(tmp_path) if e["event"] == "correct.measured"]
     assert len(measured) == 3 and all(e["admissible"] for e in measured)
+    # Insertion and the pull test touch on purpose: the arm's contact monitor never tripped.
+    assert not [e for e in events(tmp_path) if e["event"] == "motion.collision"]
 
 
 @pytest.mark.parametrize("mode", ["", ",mode=short"], ids=["tilted", "short"])

@@ -46,6 +46,20 @@ def test_ferrule_in_hole_measures_depth_and_clearance() -> None:
     assert before.depth_m == pytest.approx(-0.002) and not before.inside
 
 
+def test_a_ferrule_cocked_in_the_bore_past_the_clamp_line_is_in_the_bore() -> None:
+    # What the clamp asks: the axis within the hole from the clamp line (9 mm) to the tip.
+    # Cocked 10° with its tip 10 mm in, the axis is 0.18 mm off centre at the line: in the
+    # bore, although its surface would touch the walls nearer the mouth (not `inside`).
+    tilted = ferrule_in_hole(_hole(), _ferrule(0.010, tilt_deg=10.0), 0.018, 0.0013, 0.005, line_m=0.009)
+    assert tilted.in_bore and not tilted.inside
+    # Its surface sunk 0.3 mm into a wall under load (the tip 1.5 mm off centre): still in the bore.
+    assert ferrule_in_hole(_hole(), _ferrule(0.010, lateral_m=0.0015), 0.018, 0.0013, 0.005, line_m=0.009).in_bore
+    # Short of the line, or beside the hole (the axis outside its cross-section): not.
+    assert not ferrule_in_hole(_hole(), _ferrule(0.0085), 0.018, 0.0013, 0.005, line_m=0.009).in_bore
+    assert not ferrule_in_hole(_hole(), _ferrule(0.010, lateral_m=0.003), 0.018, 0.0013, 0.005, line_m=0.009).in_bore
+    assert not ferrule_in_hole(_hole(), _ferrule(0.010), 0.018, 0.0013, 0.005).in_bore  # no line asked
+
+
 def _push(world: World, terminal: str, depth_m: float, speed_m_s: float = 0.01) -> np.ndarray:
     """Carry the held wire to 10 mm before the hole's true mouth, on its axis, then stream a
     push along the axis until the tip would be ``depth_m`` in; the last TCP target."""

@@ -9,6 +9,8 @@
 # again, keeping the grasp: whatever stopped the push (a jam, a ferrule short of the clamp,
 # a wire that slid in the fingers) leaves the wire in the fingers, and a new measurement is
 # what a changed grasp needs (a new grasp would need the wire put down and found again).
+# A collision on the way to the side camera (an obstacle the cell model does not know)
+# stops the arm and backs it off; the transport is planned again after a pause.
 # When the wire is outside the admissible region, or every try failed, it goes back on the
 # rack where it was grasped and the connection fails with the reason.
 version: 1
@@ -54,7 +56,7 @@ subtrees:
       children:
         - sequence:
             children:
-              - correct_pose: {}
+              - subtree: to_the_side_camera
               - retry:
                   name: insert until held
                   attempts: 3
@@ -71,6 +73,24 @@ subtrees:
                         - insert_wire: {terminal: "{connection.terminal}", mode: closed_loop}
                         - verify_connection: {}
         - force_failure: {child: {subtree: put_back}}
+  to_the_side_camera:
+    # The transport. A collision stops the arm and backs it off along its path (the motion
+    # layer); after a pause the move is planned again from where the arm stopped (a hand
+    # that reached into the cell has withdrawn by then). A second collision fails the
+    # connection, and the wire goes back on the rack. Other failures fail at once.
+    retry:
+      name: transport until clear
+      attempts: 2
+      as: transport_attempt
+      if_reason: collision
+      child:
+        sequence:
+          children:
+            - selector:
+                children:
+                  - check: {key: transport_attempt, equals: 1}
+                  - wait: {seconds: 2.0}
+            - correct_pose: {}
   put_back:
     # Down where it was grasped, 3 mm above, and let go: place_wire checks by its own
     # sensing that the arm got there and that the wire left the fingers.

@@ -69,11 +69,14 @@ def _quaternion_from_rotation(r: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class JointState:
-    """Arm joint positions (rad) and velocities (rad/s), (n,) each, in URDF order."""
+    """Arm joint positions (rad) and velocities (rad/s), (n,) each, in URDF order, and the
+    measured joint torques (N·m, the mean over the last control period; ``None`` from a
+    robot that has no torque sensing)."""
 
     positions_rad: np.ndarray
     velocities_rad_s: np.ndarray
     time_s: float
+    torques_nm: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ import py_trees
 from py_trees.common import ParallelPolicy
 
 from .backend import NullBackend
-from .decorators import ForEach, Inverter, Retry, Timeout
+from .decorators import ExpectContact, ForEach, Inverter, Retry, Timeout
 from .leaves import BUILTIN_LEAVES
 from .registry import REQUIRED, UNSET, NodeType, Param, Registry, load_plugins
 
@@ -104,10 +104,35 @@ def register_builtins(registry: Registry) -> None:
         _decorator(
             "retry",
             "Run the child again after a failure, up to `attempts` times in all.",
-            lambda n, p, c: Retry(n, c, p["attempts"], p.get("as")),
+            lambda n, p, c: Retry(n, c, p["attempts"], p.get("as"), p.get("if_reason")),
             [
                 Param("attempts", "int", REQUIRED, "tries in all", minimum=1, remappable=False),
                 Param("as", "key", UNSET, "blackboard key holding the current attempt (1-based)", writes=True),
+                Param(
+                    "if_reason",
+                    "str",
+                    UNSET,
+                    "retry only a failure whose reason contains this text (e.g. collision); any other fails at once",
+                    remappable=False,
+                ),
+            ],
+        )
+    )
+    registry.register(
+        _decorator(
+            "expect_contact",
+            "While the child runs, the arm's contact monitor stops only beyond `force_n` at the tool.",
+            lambda n, p, c: ExpectContact(n, c, p["force_n"]),
+            [
+                Param(
+                    "force_n",
+                    "float",
+                    REQUIRED,
+                    "the wrist force that counts as a collision (default 10 N; joint limits scale alike)",
+                    minimum=1.0,
+                    maximum=100.0,
+                    remappable=False,
+                )
             ],
         )
     )

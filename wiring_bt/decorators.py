@@ -14,7 +14,7 @@ from .blackboard import MissingKey
 from .context import TIME_EPS_S
 from .leaf import InRun, failure_reason_of, report_failure
 
-__all__ = ["ForEach", "Inverter", "Retry", "Timeout"]
+__all__ = ["ExpectContact", "ForEach", "Inverter", "Retry", "Timeout"]
 
 
 class Inverter(InRun, py_trees.decorators.Inverter):
@@ -41,9 +41,17 @@ class Inverter(InRun, py_trees.decorators.Inverter):
 class Retry(InRun, py_trees.decorators.Retry):
     """py_trees' Retry that also writes the attempt number (1-based) and reports attempts."""
 
-    def __init__(self, name: str, child: py_trees.behaviour.Behaviour, attempts: int, as_key: str | None):
+    def __init__(
+        self,
+        name: str,
+        child: py_trees.behaviour.Behaviour,
+        attempts: int,
+        as_key: str | None,
+        if_reason: str | None = None,
+    ):
         super().__init__(name=name, child=child, num_failures=attempts)
         self.as_key = as_key
+        self.if_reason = if_reason
         self.attempt = 0
         self._in_run(name)
 
@@ -64,9 +72,13 @@ class Retry(InRun, py_trees.decorators.Retry):
             self.context.scope.clear(self)
 
     def update(self) -> Status:
+        found = failure_reason_of(self.decorated) if self.decorated.status == Status.FAILURE else None
+        if found is not None and self.if_reason and self.if_reason not in found[1]:
+            # Not the kind of failure this retry is for: fail at once, with the child's reason.
+            report_failure(self, found[1])
+            return Status.FAILURE
         status = super().update()
         if self.decorated.status == Status.FAILURE:
-            found = failure_reason_of(self.decorated)
             reason = found[1] if found else f"{self.decorated.name} failed"
             if status == Status.RUNNING:
                 self.context.events.emit(
@@ -104,6 +116,33 @@ class Timeout(InRun, py_trees.decorators.Decorator):
             report_failure(self, f"timed out after {self.seconds:g} s")
             return Status.FAILURE
         return Status.RUNNING
+
+
+class ExpectContact(InRun, py_trees.decorators.Decorator):
+    """While the child runs, the arm's contact monitor stops a motion only beyond ``force_n``
+    at the tool (the joint-torque limits scaled alike): for a child that touches on purpose,
+    or, below the default 10 N, one that must be gentler. No arm (backend ``none``): no-op."""
+
+    def __init__(self, name: str, child: py_trees.behaviour.Behaviour, force_n: float):
+        super().__init__(name=name, child=child)
+        self.force_n = force_n
+        self._limits: Any = None
+        self._in_run(name)
+
+    def initialise(self) -> None:
+        self.failure_reason = None
+        motion = getattr(self.context, "motion", None)
+        if motion is not None and self._limits is None:
+            self._limits = motion.expect_contact(self.force_n)
+            self._limits.__enter__()
+
+    def update(self) -> Status:
+        return self.decorated.status
+
+    def terminate(self, new_status: Status) -> None:
+        if self._limits is not None:
+            self._limits.__exit__(None, None, None)
+            self._limits = None
 
 
 class ForEach(InRun, py_trees.decorators.Decorator):

@@ -18,16 +18,23 @@ class Driver:
     Args:
         backend: a started backend with an arm.
         period_s: the control period.
+        guarded: check planned paths against the cell model and watch for contact, as a
+            run does (off by default: experiments push and press on purpose).
     """
 
-    def __init__(self, backend: Any, period_s: float = DEFAULT_PERIOD_S):
+    def __init__(self, backend: Any, period_s: float = DEFAULT_PERIOD_S, guarded: bool = False):
         self.backend = backend
         self.period_s = period_s
-        self.motion = make_motion(backend, period_s)
+        self.guarded = guarded
+        self.events: list[tuple[str, dict[str, Any]]] = []
+        self.motion = self._make_motion()
         if self.motion is None:
             raise ValueError(f"backend '{getattr(backend, 'name', backend)}' has no arm to drive")
         self.time_s = 0.0
         self.watchers: list[Callable[[Driver], None]] = []
+
+    def _make_motion(self) -> Any:
+        return make_motion(self.backend, self.period_s, lambda name, **f: self.events.append((name, f)), self.guarded)
 
     def close(self) -> None:
         self.backend.close()
@@ -68,9 +75,9 @@ class Driver:
     def resync(self) -> None:
         """Start the motion layer again from where the arm is (after setpoints were sent
         around it, straight to the backend)."""
-        self.motion = make_motion(self.backend, self.period_s)
+        self.motion = self._make_motion()
 
     def teleport(self, q: np.ndarray) -> None:
         """Put the arm at ``q`` at once (simulators only: ``reset_arm``), motion state included."""
         self.backend.reset_arm(q)
-        self.motion = make_motion(self.backend, self.period_s)
+        self.motion = self._make_motion()

@@ -57,6 +57,16 @@ class BackendError(WiringError):
     """The backend could not do what it was asked (no robot, no such camera, ...)."""
 
 
+class MotionRefused(WiringError):
+    """The motion layer refused a motion before anything moved (no IK solution, a path that
+    collides with the cell model, ...). A skill that does not say more about it fails with
+    ``reason``."""
+
+    def __init__(self, reason: str):
+        super().__init__(reason)
+        self.reason = reason
+
+
 class NodeError(WiringError):
     """Code raised during a tick; wrapped with the path of the node that raised it."""
 

@@ -162,6 +162,28 @@ FAULTS: Mapping[str, FaultDef] = MappingProxyType(
                 when="scene",
             ),
             FaultDef("rope_tangle", "the rope starts crossed over itself", (), when="scene"),
+            FaultDef(
+                "collision",
+                "an obstacle appears in the arm's path and withdraws after the robot backs off",
+                (
+                    _WIRE,
+                    _ATTEMPT,
+                    FaultKey(
+                        "during",
+                        str,
+                        "transport (default: the hand carrying a wire), approach (moving to a wire before "
+                        "grasping it) or retreat (moving away after letting it go)",
+                        ("transport", "approach", "retreat"),
+                    ),
+                    FaultKey(
+                        "stay",
+                        str,
+                        "no (default: it withdraws once the arm has backed off) or yes (it stays for the rest "
+                        "of the connection)",
+                        ("no", "yes"),
+                    ),
+                ),
+            ),
         )
     }
 )

@@ -13,7 +13,7 @@ from py_trees.common import Status
 
 from .blackboard import MissingKey, references
 from .context import TIME_EPS_S, Clock, RunContext
-from .errors import NodeError
+from .errors import MotionRefused, NodeError
 from .registry import NodeType, Param
 
 __all__ = ["InRun", "Leaf", "SkillFailure", "failure_reason_of", "node_context", "report_failure"]
@@ -199,7 +199,7 @@ class Leaf(InRun, py_trees.behaviour.Behaviour):
             next(self._work)
         except StopIteration:
             return self._finish(Status.SUCCESS)
-        except SkillFailure as failure:
+        except (SkillFailure, MotionRefused) as failure:
             report_failure(self, failure.reason)
             return self._finish(Status.FAILURE)
         except NodeError:

@@ -197,7 +197,7 @@ class Runner:
                     events.emit("fault.injected", fault=str(fault), **fault.params)
                 context.scope.listeners.append(self._scope_listener(backend))
                 self._drain(backend)  # scene-time faults act as the world is built
-                context.motion = self.motion = make_motion(backend, self.clock.period_s)
+                context.motion = self.motion = make_motion(backend, self.clock.period_s, events.emit)
                 self.tree.setup(context)
                 status, reason = self._loop(backend, stop, wall0)
         except (KeyboardInterrupt, _Stopped):
@@ -376,13 +376,23 @@ def _kinematics(urdf: str) -> Any:
     return Kinematics(Path(urdf))
 
 
-def make_motion(backend: Backend, period_s: float) -> Any:
-    """The motion executor for a backend with an arm (``None`` for one without)."""
+def make_motion(backend: Backend, period_s: float, on_event: Any = None, guarded: bool = True) -> Any:
+    """The motion executor for a backend with an arm (``None`` for one without). Guarded (as
+    every run is): planned paths checked against the backend's cell model (``cell_model()``,
+    if it has one), every motion watched by the contact monitor."""
     if not getattr(backend, "provides_robot", False) or not hasattr(backend, "robot_urdf"):
         return None
+    from .motion.collision import CollisionModel
     from .motion.executor import MotionExecutor
+    from .motion.monitor import ContactMonitor
 
-    return MotionExecutor(backend, _kinematics(str(backend.robot_urdf)), period_s)
+    kinematics = _kinematics(str(backend.robot_urdf))
+    if not guarded:
+        return MotionExecutor(backend, kinematics, period_s, on_event=on_event)
+    cell = backend.cell_model() if hasattr(backend, "cell_model") else []
+    collision = CollisionModel(Path(backend.robot_urdf), cell, kinematics.joint_names)
+    monitor = ContactMonitor(kinematics.model, period_s)
+    return MotionExecutor(backend, kinematics, period_s, collision=collision, monitor=monitor, on_event=on_event)
 
 
 def run_tree(tree_path: str | Path, options: RunOptions | None = None) -> RunResult:

@@ -12,22 +12,38 @@ leaving the active motion untouched.
 The executor keeps its own commanded state (q, qd, qdd), starting from the measured joint
 state on first use; every new motion is planned from it, velocity and acceleration
 included, so replacing a motion mid-way never makes the setpoints jump.
+
+With a :class:`~wiring_bt.motion.collision.CollisionModel`, every planned motion is checked
+against the cell model before it starts (:class:`PathCollides`, nothing moves). With a
+:class:`~wiring_bt.motion.monitor.ContactMonitor`, every tick of a motion or servo is
+watched; on a contact the arm brakes (jerk-limited), backs off along the path it came
+(:data:`RETREAT_M`), and the motion fails with the reason (``handle.failure``), once the
+arm is at rest again.
 """
 
 from __future__ import annotations
+
+import contextlib
+from collections import deque
+from collections.abc import Callable, Iterator
+from typing import Any
 
 import numpy as np
 
 from wiring_bt.backend import Backend
 
+from .collision import CollisionModel, PathCollides
 from .handle import MotionHandle
 from .kinematics import Kinematics
+from .monitor import Contact, ContactLimits, ContactMonitor
 from .servo import CartesianServo
 from .trajectory import JointTrajectory, Limits, plan_joint, plan_linear, plan_stop
 
 __all__ = ["MotionExecutor", "MotionHandle"]
 
 _END_GRACE_S = 1e-9
+RETREAT_M = 0.02  # after a collision: back along the path this far (the TCP), once stopped
+_HISTORY_TICKS = 1000  # commanded joints kept for the retreat (the last 10 s, across motions)
 
 
 class MotionExecutor:
@@ -40,11 +56,24 @@ class MotionExecutor:
         limits: joint limits of joint moves and stops; ``Limits.panda()`` (0.3 of velocity
             and acceleration, 0.1 of jerk) by default.
 
+        collision: the cell model that planned paths are checked against (none: unchecked).
+        monitor: the contact monitor (none: contacts are not watched).
+        on_event: ``on_event(name, **fields)`` for what the run log should hold (collisions).
+
     Raises:
         ValueError: non-positive period, or limits for another number of joints.
     """
 
-    def __init__(self, backend: Backend, kinematics: Kinematics, period_s: float = 0.01, limits: Limits | None = None):
+    def __init__(
+        self,
+        backend: Backend,
+        kinematics: Kinematics,
+        period_s: float = 0.01,
+        limits: Limits | None = None,
+        collision: CollisionModel | None = None,
+        monitor: ContactMonitor | None = None,
+        on_event: Callable[..., None] | None = None,
+    ):
         if not period_s > 0.0:
             raise ValueError(f"period_s must be positive, got {period_s}")
         limits = Limits.panda() if limits is None else limits
@@ -60,6 +89,12 @@ class MotionExecutor:
         self._handle: MotionHandle | None = None
         self._ticks = 0  # updates since the active motion started
         self._servo: CartesianServo | None = None
+        self.collision = collision
+        self.monitor = monitor
+        self.on_event = on_event
+        self._contact_limits: ContactLimits | None = None  # a skill's own, while it expects contact
+        self._history: deque[np.ndarray] = deque(maxlen=_HISTORY_TICKS)
+        self._recovering: Any = None  # the handle or servo whose collision is being backed off
 
     @property
     def busy(self) -> bool:
@@ -78,6 +113,8 @@ class MotionExecutor:
         """
         self._cancel()
         self._trajectory = None
+        if self.monitor is not None:
+            self.monitor.reset()
         self._servo = CartesianServo(
             self.kinematics, self.limits, self.period_s, self.commanded_q, self.stop, frame, max_step_m, max_step_rad
         )
@@ -92,6 +129,30 @@ class MotionExecutor:
     def commanded_qd(self) -> np.ndarray:
         """(n,) the latest commanded joint velocities, rad/s."""
         return self._commanded()[1].copy()
+
+    def hold_wire(self, length_m: float, tip_in_tcp: np.ndarray | None = None, radius_m: float = 0.002) -> None:
+        """A wire is in the fingers: its free end (``length_m`` from the TCP along -x, or to
+        ``tip_in_tcp`` where it was measured) counts as part of the robot in path checks."""
+        if self.collision is not None:
+            self.collision.hold(length_m, radius_m, tip_in_tcp)
+
+    def release_wire(self) -> None:
+        """The fingers let go: nothing held any more."""
+        if self.collision is not None:
+            self.collision.release()
+
+    @contextlib.contextmanager
+    def expect_contact(self, force_n: float) -> Iterator[None]:
+        """Within this block the contact monitor trips beyond ``force_n`` at the tool (and the
+        joint limits scaled alike, :meth:`ContactLimits.scaled`): a skill that touches on
+        purpose raises it; the ``expect_contact`` tree decorator sets it for any child."""
+        previous = self._contact_limits
+        base = self.monitor.limits if self.monitor is not None else ContactLimits()
+        self._contact_limits = base.scaled(force_n)
+        try:
+            yield
+        finally:
+            self._contact_limits = previous
 
     def frame_pose(self, q: np.ndarray | None = None, frame: str = "tcp") -> np.ndarray:
         """(4, 4) the world pose of ``frame`` at joints ``q`` (default: the commanded ones).
@@ -124,8 +185,8 @@ class MotionExecutor:
             # run far past (a 0.65 rad/s joint at speed 0.2 overshoots by > 1 rad). Brake
             # within the executor's limits first, then move at the new speed from rest.
             brake = plan_stop(q, qd, qdd, self.limits)
-            return self._start(brake.then(plan_joint(brake.final_q, q_goal, limits, position_limits=bounds)))
-        return self._start(plan_joint(q, q_goal, limits, qd, qdd, position_limits=bounds))
+            return self._start(brake.then(plan_joint(brake.final_q, q_goal, limits, position_limits=bounds)), True)
+        return self._start(plan_joint(q, q_goal, limits, qd, qdd, position_limits=bounds), True)
 
     def move_to_pose(self, target: np.ndarray, frame: str = "tcp", speed: float = 1.0) -> MotionHandle:
         """Joint move to a configuration that puts ``frame`` at ``target``.
@@ -142,7 +203,8 @@ class MotionExecutor:
             The handle of the new motion.
 
         Raises:
-            Unreachable: no IK solution, with the reason.
+            Unreachable: no IK solution, with the reason (:class:`PathCollides`: the path
+                collides with the cell model).
             ValueError: unknown frame, target not a rigid transform, speed outside (0, 1].
         """
         q_goal = self.kinematics.ik(target, self._commanded()[0], frame)
@@ -177,7 +239,7 @@ class MotionExecutor:
             period_s=self.period_s,
             joint_velocity_limit_rad_s=self.limits.velocity,
         )
-        return self._start(brake.then(line) if brake.duration_s > 0.0 else line)
+        return self._start(brake.then(line) if brake.duration_s > 0.0 else line, True)
 
     def stop(self) -> MotionHandle:
         """Brake to rest as fast as the limits allow, replacing the active motion.
@@ -203,6 +265,10 @@ class MotionExecutor:
                 advances by ``period_s`` per call, the runner's tick).
         """
         self.last_update_s = float(now_s)
+        if self.monitor is not None and self._recovering is None and (self._servo or self._handle):
+            contact = self._watch()
+            if contact is not None:
+                self._collide(contact)
         if self._servo is not None:
             step = self._servo.step(*self._commanded())
             self._state = (step.q, step.qd, step.qdd)
@@ -222,6 +288,10 @@ class MotionExecutor:
                 self._trajectory, self._handle = None, None
             else:
                 self._state = self._trajectory.at(elapsed_s)
+        if self._recovering is not None and self._handle is None:
+            self._recovering.recovering = False  # at rest where it backed off to
+            self._recovering = None
+        self._history.append(np.array(self._state[0]))
         self.backend.command_joints(np.array(self._state[0]))
 
     # -- internals -----------------------------------------------------------------------
@@ -238,7 +308,11 @@ class MotionExecutor:
         return self._state
 
     def _cancel(self) -> None:
-        """End the active motion or servo (a new one replaces it)."""
+        """End the active motion or servo (a new one replaces it); a back-off after a
+        collision ends where the arm is (its stop is the new motion's to make)."""
+        if self._recovering is not None:
+            self._recovering.recovering = False
+            self._recovering = None
         if self._handle is not None:
             self._handle._cancelled = True
             self._handle = None
@@ -246,9 +320,81 @@ class MotionExecutor:
             self._servo.active = False
             self._servo = None
 
-    def _start(self, trajectory: JointTrajectory) -> MotionHandle:
+    def _start(self, trajectory: JointTrajectory, check: bool = False) -> MotionHandle:
+        if check and self.collision is not None:
+            collision = self.collision.check(trajectory, self._finger_m(), self.period_s)
+            if collision is not None:
+                raise PathCollides(collision)
         self._cancel()
         self._trajectory = trajectory
         self._handle = MotionHandle(trajectory.duration_s, trajectory.final_q)
         self._ticks = 0
+        if self.monitor is not None:
+            self.monitor.reset()
         return self._handle
+
+    def _finger_m(self) -> float:
+        """Each finger's joint position from the gripper's opening."""
+        try:
+            return max(0.0, float(self.backend.gripper_state().width_m) / 2)
+        except Exception:  # a backend without a gripper: fingers closed
+            return 0.0
+
+    def _watch(self) -> Contact | None:
+        assert self.monitor is not None
+        state = self.backend.joint_state()
+        try:
+            wrench = self.backend.wrist_wrench()
+        except Exception:  # no wrist sensor: the joint torques alone
+            wrench = None
+        return self.monitor.update(state, wrench, self._contact_limits or self.monitor.limits)
+
+    def _collide(self, contact: Contact) -> None:
+        """Brake, back off along the path it came, fail the motion (or servo) with the reason."""
+        owner: Any = self._servo if self._servo is not None else self._handle
+        brake = plan_stop(*self._commanded(), self.limits)
+        back = self._retreat_target(brake.final_q)
+        path = brake
+        if back is not None:
+            retreat = plan_joint(brake.final_q, back, self.limits.time_scaled(0.5))
+            path = brake.then(retreat)
+        moved_mm = (
+            0.0
+            if back is None
+            else 1000 * float(np.linalg.norm(self.frame_pose(back)[:3, 3] - self.frame_pose(brake.final_q)[:3, 3]))
+        )
+        rising = contact.detected_s - contact.began_s
+        reason = (
+            f"{contact.describe()}{f' (rising for {rising:.2f} s)' if rising >= 0.015 else ''}; "
+            f"stopped in {brake.duration_s:.2f} s and backed off {moved_mm:.0f} mm"
+        )
+        if self.on_event is not None:
+            self.on_event(
+                "motion.collision",
+                force_n=round(self.monitor.peak_force_n if self.monitor else contact.force_n, 2),
+                torques_nm=[round(float(t), 2) for t in contact.torques_nm],
+                joint=contact.joint,
+                began_s=round(contact.began_s, 3),
+                detected_s=round(contact.detected_s, 3),
+                stop_s=round(brake.duration_s, 3),
+                retreat_mm=round(moved_mm, 1),
+                level="warning",
+            )
+        if self._servo is not None:
+            self._servo.active = False
+            self._servo = None
+        self._trajectory = path
+        recovery = MotionHandle(path.duration_s, path.final_q)
+        self._handle, self._ticks = recovery, 0
+        owner.failure, owner.recovering = reason, True
+        if isinstance(owner, MotionHandle):
+            owner._cancelled = False
+        self._recovering = owner
+
+    def _retreat_target(self, from_q: np.ndarray) -> np.ndarray | None:
+        """The latest commanded configuration at least RETREAT_M (TCP) back along the path."""
+        here = self.frame_pose(from_q)[:3, 3]
+        for q in reversed(self._history):
+            if np.linalg.norm(self.frame_pose(q)[:3, 3] - here) >= RETREAT_M:
+                return q
+        return self._history[0] if self._history else None

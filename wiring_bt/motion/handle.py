@@ -13,9 +13,11 @@ class MotionHandle:
     Attributes:
         duration_s: planned length of the motion, s.
         target_q: (n,) joint positions where it ends, rad.
+        failure: why a contact stopped it (``None``: it was not); ``recovering`` is true
+            while the arm still brakes and backs off.
     """
 
-    __slots__ = ("_cancelled", "_done", "duration_s", "target_q")
+    __slots__ = ("_cancelled", "_done", "duration_s", "failure", "recovering", "target_q")
 
     def __init__(self, duration_s: float, target_q: np.ndarray, done: bool = False):
         self.duration_s = float(duration_s)
@@ -23,6 +25,8 @@ class MotionHandle:
         self.target_q.setflags(write=False)
         self._done = done
         self._cancelled = False
+        self.failure: str | None = None  # a contact stopped it: what, where, how it backed off
+        self.recovering = False  # ... and it is still backing off
 
     @property
     def done(self) -> bool:
@@ -35,5 +39,5 @@ class MotionHandle:
         return self._cancelled
 
     def __repr__(self) -> str:
-        state = "done" if self._done else "cancelled" if self._cancelled else "active"
+        state = "done" if self._done else "failed" if self.failure else "cancelled" if self._cancelled else "active"
         return f"MotionHandle({state}, duration_s={self.duration_s:.3f})"

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from wiring_bt.errors import MotionRefused
 from wiring_bt.robot import PANDA_ARM_JOINTS, panda_urdf
 
 __all__ = ["Kinematics", "Unreachable"]
@@ -51,16 +52,12 @@ _REACH_STEPS = 60
 _IDENTITY3 = np.eye(3)
 
 
-class Unreachable(Exception):
+class Unreachable(MotionRefused):
     """No joint configuration puts the frame at the target (or the path cannot be followed).
 
     Attributes:
         reason: what is wrong, in words a user can act on (also ``str(exc)``).
     """
-
-    def __init__(self, reason: str):
-        super().__init__(reason)
-        self.reason = reason
 
 
 class Kinematics:

@@ -2,12 +2,14 @@
 
 Skills see the motion layer through this protocol and nothing else (the executor's
 kinematics and trajectories are its own): plan a motion and follow its handle, open a
-streaming servo, read the commanded state and poses. :class:`MotionExecutor` implements it;
+streaming servo, read the commanded state and poses, say what the fingers hold and where
+contact is meant. :class:`MotionExecutor` implements it;
 a test may hand a skill any object that does.
 """
 
 from __future__ import annotations
 
+from contextlib import AbstractContextManager
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -53,3 +55,12 @@ class Motion(Protocol):
 
     def stop(self) -> MotionHandle:
         """Brake to rest, jerk-limited."""
+
+    def hold_wire(self, length_m: float, tip_in_tcp: np.ndarray | None = None, radius_m: float = 0.002) -> None:
+        """A wire is in the fingers: its free end counts as part of the robot in path checks."""
+
+    def release_wire(self) -> None:
+        """The fingers let go of it."""
+
+    def expect_contact(self, force_n: float) -> AbstractContextManager[None]:
+        """``with motion.expect_contact(f):`` the skill touches on purpose, up to ``f`` N."""

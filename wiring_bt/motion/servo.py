@@ -22,6 +22,8 @@ import numpy as np
 import pinocchio as pin
 import ruckig
 
+from wiring_bt.errors import MotionRefused
+
 from .handle import MotionHandle
 from .kinematics import Kinematics, Unreachable
 from .trajectory import Limits
@@ -37,12 +39,8 @@ _ANGLE_TOL_RAD = 1e-5
 GAIN_PER_S = 20.0  # 1/s: a 50 ms time constant (10 and 30 gave 0.07 and 0.02 mm on the test circle)
 
 
-class ServoRefused(Exception):
+class ServoRefused(MotionRefused):
     """A servo target the servo will not take; ``reason`` says why. The previous target stays."""
-
-    def __init__(self, reason: str):
-        super().__init__(reason)
-        self.reason = reason
 
 
 @dataclass(frozen=True)
@@ -101,6 +99,8 @@ class CartesianServo:
         self._goal_rate = np.zeros(len(q))
         self._fresh = False  # a new target since the last tick
         self.active = True
+        self.failure: str | None = None  # set by the executor when a contact stopped it
+        self.recovering = False  # ... and True while it backs off
         self.gain_per_s = GAIN_PER_S
         self.last: ServoStep | None = None
         self._otg = ruckig.Ruckig(limits.dof, self.period_s)
@@ -130,7 +130,7 @@ class CartesianServo:
                 move faster than its velocity limit allows in one tick.
         """
         if not self.active:
-            raise ServoRefused("the servo is stopped: open a new one")
+            raise ServoRefused(f"collision: {self.failure}" if self.failure else "the servo is stopped: open a new one")
         target = np.asarray(target, dtype=float)
         if target.shape != (4, 4) or not np.all(np.isfinite(target)):
             raise ServoRefused("a servo target is a finite (4, 4) pose")
