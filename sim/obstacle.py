@@ -9,8 +9,8 @@ hand has travelled :data:`TRIGGER_M` in that phase, the box is put where the han
 never read from the plan: the world does not know the plan), pushed on along the way it
 moves until it clears the robot by :data:`CLEAR_M` (the first part of the arm in the way
 hits it: lifting, the forearm above the hand). It withdraws (the body is removed)
-once the arm has backed off: no contact with it for :data:`WITHDRAW_AFTER_S` with the arm
-at rest; with ``stay=yes`` it stays until the tree moves on to another connection. A hand
+once the arm has been hit and then stood still for :data:`WITHDRAW_AFTER_S` (backed off);
+with ``stay=yes`` it stays until the tree moves on to another connection. A hand
 the arm went past without touching reaches in again (:data:`MAX_TRIES`), and each miss is
 in the fault log.
 
@@ -33,7 +33,7 @@ MIN_SPEED_M_S = 0.02  # ... and moves at least this fast: the box appears
 AHEAD_S = 0.35  # where the hand will be this long after, extrapolated
 CLEAR_M = 0.01  # never made overlapping the robot: pushed along until this far from it,
 MARCH_M, MARCH_STEPS = 0.005, 200  # in steps of 5 mm, up to 1 m (lifting, the arm is above the hand)
-WITHDRAW_AFTER_S = 0.5  # no contact for this long, the arm at rest: the hand withdraws
+WITHDRAW_AFTER_S = 0.5  # hit, then the arm at rest this long: the hand withdraws
 REST_RAD_S = 0.01
 MISS_AFTER_S = 2.0  # not touched this long after it appeared: the arm went past it ...
 MAX_TRIES = 3  # ... and the hand reaches in again, up to this many times per scope
@@ -54,6 +54,7 @@ class Obstacle:
     peak_n: float = 0.0
     hits: int = 0
     placed_s: float = 0.0
+    rest_since: float | None = None  # the arm at rest since, after a hit
     tries: int = 0  # placements in this scope (a hand that missed reaches in again)
     done_scopes: set[tuple[str | None, int | None]] = field(default_factory=set)
 
@@ -110,6 +111,7 @@ class Obstacle:
             self.travelled_m = 0.0
             return acts
         self.scope, self.touched_s, self.peak_n, self.hits, self.placed_s = scope, None, 0.0, 0, now_s
+        self.rest_since = None
         self.tries += 1
         self.done_scopes.add(key)
         x, y, z = (1000 * centre).round(1)
@@ -133,15 +135,15 @@ class Obstacle:
                 acts.append((f"the arm hit the obstacle ({', '.join(links)})", {"hit": self.hits, "links": links}))
             self.touched_s = now_s
             self.peak_n = max(self.peak_n, force)
-            return acts
+        # Hit, and the arm has stopped: the person pulls their hand back (touching or not:
+        # backing off along its path, the arm may still brush it).
+        if self.touched_s is None or joint_speed >= REST_RAD_S:
+            self.rest_since = None
+        elif self.rest_since is None:
+            self.rest_since = now_s
         stays = self.fault.get("stay", "no") == "yes"
         moved_on = self.scope is not None and scope.wire != self.scope.wire
-        backed_off = (
-            not stays
-            and self.touched_s is not None
-            and now_s - self.touched_s >= WITHDRAW_AFTER_S
-            and joint_speed < REST_RAD_S
-        )
+        backed_off = not stays and self.rest_since is not None and now_s - self.rest_since >= WITHDRAW_AFTER_S
         missed = self.touched_s is None and now_s - self.placed_s > MISS_AFTER_S
         if missed and not moved_on:
             p.removeBody(self.body, physicsClientId=self.client)

@@ -266,3 +266,16 @@ root:
     assert result.status == "SUCCESS", result.summary["reason"]
     assert seen == [25.0, None, 4.0]
     assert ContactLimits().scaled(20.0).torque_nm[0] == pytest.approx(2 * ContactLimits().torque_nm[0])
+
+
+def test_a_collision_on_the_approach_is_retried_by_the_grasp_stage(tree_file, tmp_path) -> None:
+    # during=approach: the empty hand on its way to the wire (the hand camera's views, the
+    # descent to the grasp); the grasp stage's own retry looks again once the hand withdrew.
+    result, events = _run(tree_file, tmp_path, ["collision:wire=W1,during=approach"])
+    assert result.status == "SUCCESS", result.summary["reason"]
+    (hit,) = [e for e in events if e["event"] == "motion.collision"]
+    failed = [e for e in events if e["event"] == "retry.attempt_failed"]
+    assert [e["node_path"].split("/")[-1] for e in failed] == ["grasp until good"]
+    assert "collision during " in failed[0]["reason"]
+    appeared = next(e for e in events if e["event"] == "fault.acted")
+    assert "during approach" in appeared["what"] and appeared["sim_time_s"] < hit["detected_s"]

@@ -17,8 +17,8 @@ With a :class:`~wiring_bt.motion.collision.CollisionModel`, every planned motion
 against the cell model before it starts (:class:`PathCollides`, nothing moves). With a
 :class:`~wiring_bt.motion.monitor.ContactMonitor`, every tick of a motion or servo is
 watched; on a contact the arm brakes (jerk-limited), backs off along the path it came
-(:data:`RETREAT_M`), and the motion fails with the reason (``handle.failure``), once the
-arm is at rest again.
+(:data:`RETREAT_M`), stands still (:data:`RECOVERY_HOLD_S`), and the motion fails with the
+reason (``handle.failure``).
 """
 
 from __future__ import annotations
@@ -43,6 +43,7 @@ __all__ = ["MotionExecutor", "MotionHandle"]
 
 _END_GRACE_S = 1e-9
 RETREAT_M = 0.02  # after a collision: back along the path this far (the TCP), once stopped
+RECOVERY_HOLD_S = 0.8  # ... then still for this long before the motion fails
 _HISTORY_TICKS = 1000  # commanded joints kept for the retreat (the last 10 s, across motions)
 
 
@@ -358,6 +359,10 @@ class MotionExecutor:
         if back is not None:
             retreat = plan_joint(brake.final_q, back, self.limits.time_scaled(0.5))
             path = brake.then(retreat)
+        # Then stand still a moment before the motion fails: whatever was hit (a person's
+        # hand) may withdraw before the skill or its retry moves again.
+        rest = (path.final_q, np.zeros(len(path.final_q)), np.zeros(len(path.final_q)))
+        path = path.then(JointTrajectory(RECOVERY_HOLD_S, lambda t_s: rest, rest, rest))
         moved_mm = (
             0.0
             if back is None
