@@ -8,7 +8,11 @@ and updates the tool's target pose by M = M_ρ M_θ (base frame):
   (eq. 4.2), a PI spring-backward step saturated in [0, 2Δ_a] (eq. 4.3–4.4), a feed-forward
   contact-force compensation ρ* = (k_rp + k_ri Δ_t) f_r*;
 - rotation about ȳ_h and z̄_h through the hole's origin, M_θ = Q_h R_y(θ_y) R_z(θ_z) Q_h⁻¹
-  (eq. 4.5), the angles PI actions on the force (eq. 4.6).
+  (eq. 4.5), the angles PI actions on the force (eq. 4.6);
+- and, not in the thesis (which takes the hole's pose as known, §4.5) and off by default
+  (``k_lat = 0``), a lateral compliance: the tool moves across the hole axis along the
+  lateral force beyond ε_θ, so that a hole known within ±1 mm takes a 4 mm ferrule with
+  0.5 mm of clearance (a rotation about the nominal mouth barely moves a tip already there).
 
 The integrals are over the last Δ_t seconds, ∫_0^{Δ_t} g(kT − τ) dτ ≈ Σ_{i=0}^{⌈Δ_t/T⌉} g(k − i) T,
 as in §4.6. The task is done when every error lies in its ball (§4.6).
@@ -66,6 +70,11 @@ class Gains:
         period_s: T, s (thesis: 10 ms).
         ball_rho, ball_theta, ball_d: ε_ρr, ε_θy = ε_θz (N) and ε_d (m): done inside them.
         max_theta: the largest rotation per period, rad (a bound the thesis leaves implicit).
+        k_lat: lateral compliance, m/N per period: the tool moves across the hole axis along
+            the force's lateral part beyond ε_θ (not in the thesis, which takes the hole's
+            pose as known; 0 by default, the thesis' controller). For a hole known only
+            within a tolerance larger than the terminal's clearance.
+        max_lateral_m: the largest lateral move per period, m; ``lateral_range_m``: in all.
     """
 
     f_r: float = 0.0
@@ -85,6 +94,9 @@ class Gains:
     ball_theta: float = 0.3
     ball_d: float = 0.0005
     max_theta: float = 0.004
+    k_lat: float = 0.0
+    max_lateral_m: float = 0.00005
+    lateral_range_m: float = 0.002
 
 
 @dataclass(frozen=True)
@@ -112,6 +124,7 @@ class InsertionController:
         self.hole = np.asarray(self.hole, dtype=float)
         samples = math.ceil(self.gains.window_s / self.gains.period_s) + 1  # i = 0 .. ⌈Δ_t/T⌉
         self._history: deque[np.ndarray] = deque(maxlen=samples)
+        self.lateral_m = np.zeros(2)  # the lateral compliance's offset so far, along ȳ_h, z̄_h
 
     def errors(self, force_tool: np.ndarray, tool: np.ndarray) -> np.ndarray:
         """e(t) of eq. 4.1 for the force on the wire (tool frame, N) at tool pose ``tool``."""
@@ -150,7 +163,21 @@ class InsertionController:
             np.array([0.0, 0.0, 1.0]), -sense * theta_z
         )
         m_theta = hole @ local @ np.linalg.inv(hole)
+        m_rho[:3, 3] += self._lateral(e_z, e_y) @ np.array([hole[:3, 1], hole[:3, 2]])
         new_target = m_rho @ m_theta @ target
         done = abs(e_rho) <= g.ball_rho and abs(e_y) <= g.ball_theta and abs(e_z) <= g.ball_theta
         done = done and abs(e_d) <= g.ball_d
         return Step(e, rho_forward, rho_backward, rho, theta_y, theta_z, new_target, bool(done))
+
+    def _lateral(self, along_y: float, along_z: float) -> np.ndarray:
+        """This period's lateral move (along ȳ_h, z̄_h), m: the force's part beyond the ball,
+        times k_lat, each axis bounded per period and in all."""
+        g = self.gains
+        if g.k_lat <= 0.0:
+            return np.zeros(2)
+        beyond = np.array([along_y, along_z])
+        beyond = np.sign(beyond) * np.maximum(np.abs(beyond) - g.ball_theta, 0.0)
+        move = np.clip(g.k_lat * beyond, -g.max_lateral_m, g.max_lateral_m)
+        total = np.clip(self.lateral_m + move, -g.lateral_range_m, g.lateral_range_m)
+        move, self.lateral_m = total - self.lateral_m, total
+        return move

@@ -155,3 +155,27 @@ def test_past_the_mouth_the_rotations_turn_the_other_way() -> None:
     turn_before = before.target[:3, :3] @ tool[:3, :3].T
     turn_inside = inside.target[:3, :3] @ tool[:3, :3].T
     np.testing.assert_allclose(turn_before, turn_inside.T, atol=1e-12)
+
+
+def test_the_lateral_compliance_is_off_by_default_and_moves_along_the_force_beyond_the_ball() -> None:
+    hole = _hole()
+    tool = _tool(hole, 0.03)
+    lateral = np.array([0.0, 0.8, 0.0])  # 0.8 N along ȳ_h (tool axes = hole axes)
+    thesis = InsertionController(hole, Gains())
+    assert thesis.step(lateral, tool) is not None and thesis.lateral_m == pytest.approx([0.0, 0.0])
+    gains = Gains(k_lat=0.0001, max_lateral_m=0.00004, lateral_range_m=0.0001)
+    controller = InsertionController(hole, gains)
+    # Beyond the thesis' own step (its rotation also moves the tool): (0.8 - 0.3 N) x 0.1 mm/N
+    # = 0.05 mm, bounded to 0.04 mm per period, along +ȳ_h only.
+    moved = (
+        controller.step(lateral, tool).target[:3, 3]
+        - InsertionController(hole, Gains()).step(lateral, tool).target[:3, 3]
+    )
+    assert float(hole[:3, 1] @ moved) == pytest.approx(0.00004)
+    assert float(hole[:3, 2] @ moved) == pytest.approx(0.0, abs=1e-12)
+    # Within the ball nothing more; in all, never past the range.
+    controller.step(np.array([0.0, 0.2, 0.0]), tool)
+    assert controller.lateral_m == pytest.approx([0.00004, 0.0])
+    for _ in range(10):
+        controller.step(lateral, tool)
+    assert controller.lateral_m == pytest.approx([0.0001, 0.0])

@@ -70,7 +70,7 @@ subtrees:
                             children:
                               - check: {key: insert_attempt, equals: 1}
                               - correct_pose: {}
-                        - insert_wire: {terminal: "{connection.terminal}", mode: closed_loop}
+                        - insert_wire: {terminal: "{connection.terminal}", mode: closed_loop, k_lat: 0.0001}
                         - verify_connection: {}
         - force_failure: {child: {subtree: put_back}}
   to_the_side_camera:
