@@ -124,6 +124,7 @@ class _HoleSkill(MotionSkill):
 
 
 _GAINS = Gains()
+LEFT_FINGERS_SHARE = 0.3  # the pad reads less than this share of its load when holding: the wire is gone
 
 
 class InsertWire(_HoleSkill):
@@ -258,6 +259,7 @@ class InsertWire(_HoleSkill):
             if not tare_frames or frame.time_s > tare_frames[-1].time_s:
                 tare_frames.append(frame)
         estimator.tare(np.array([f.taxels_n for f in tare_frames]), tare_frames[-1].time_s)
+        held_n = float(np.mean([f.taxels_n.sum() for f in tare_frames]))  # the pad's load, holding the wire
         collision_model = load_collision(_beside(weights, "collision_mlp.pt")) if mode == "open_loop" else None
         if gains["delta_p"] <= 0:
             gains["delta_p"] = float(np.linalg.norm(hole[:3, 3] - goal[:3, 3]))
@@ -280,6 +282,15 @@ class InsertWire(_HoleSkill):
                     self.check_tactile(frame, f"insertion into {terminal}")
                     new_frame = estimator.feed(frame.taxels_n, frame.time_s)
                     force = estimator.force_n
+                    load_n = float(frame.taxels_n.sum())
+                    if load_n < LEFT_FINGERS_SHARE * held_n:
+                        # Nothing between the pads any more: every force estimate from here
+                        # on would be the tare's ghost (an empty pad reads as a pull).
+                        result = (
+                            f"the wire left the fingers: the pad reads {load_n:.2f} N of the {held_n:.2f} N "
+                            "it read holding it"
+                        )
+                        break
                     peak_n = max(peak_n, float(np.linalg.norm(force)))
                     tool = self.measured_tcp()
                     depth = tip_depth(hole, tool, wire)
