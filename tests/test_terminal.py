@@ -96,6 +96,7 @@ def _where(world: World, wire: str, terminal: str):
     )
 
 
+@pytest.mark.slow  # 40-55 s; every clean insertion also ends clamped past the line
 def test_a_ferrule_pushed_to_the_bottom_is_stopped_by_the_wall_and_clamped() -> None:
     world = World(seed=0)
     try:
