@@ -17,7 +17,7 @@ is over the episodes that reached insert_wire (``<row>_inserted_of``: tried / ru
 stopped the others, detection or an inadmissible grasp, is listed). Robot time per
 insertion is insert_wire's.
 
-    python benchmarks/insert.py [--episodes 50] [--workers 2] [--rows closed_loop_straight,...]
+    python benchmarks/insert.py [--episodes 50] [--workers 2] [--rows closed_loop_straight,...] [--k-lat K]
 
 Last line: {"closed_loop_straight": ..., "closed_loop_c1": ..., "closed_loop_c2": ...,
 "open_loop_in_region": ..., "open_loop_out_region": ..., "rnn_mae": [x, y, z],
@@ -59,18 +59,18 @@ root:
       - grasp_wire: {{pose: "{{terminal_pose}}", out: grasp_pose}}
       - {verify}
       - correct_pose: {{max_angle_deg: {max_angle}, max_distance_m: {max_distance}}}
-      - insert_wire: {{terminal: {terminal}, mode: {mode}}}
+      - insert_wire: {{terminal: {terminal}, mode: {mode}, k_lat: {k_lat}}}
       - verify_connection: {{}}
 """
 
 
-def episode(job: tuple[str, int, float]) -> dict:
-    """One insertion episode: the row, its seed, the bend angle (deg, 0: straight)."""
+def episode(job: tuple[str, int, float, float]) -> dict:
+    """One insertion episode: the row, its seed, the bend angle (deg, 0: straight), k_lat."""
     from sim.backend import PyBulletBackend
     from sim.terminal import ferrule_in_hole
     from wiring_bt.runner import Runner, RunOptions, prepare
 
-    row, seed, bend_deg = job
+    row, seed, bend_deg, k_lat = job
     wire, terminal = CONNECTIONS[seed % len(CONNECTIONS)]
     inject = []
     mode = "open_loop" if row.startswith("open_loop") else "closed_loop"
@@ -101,6 +101,7 @@ def episode(job: tuple[str, int, float]) -> dict:
         wire=wire,
         terminal=terminal,
         mode=mode,
+        k_lat=k_lat,
         # Outside the admissible region: the bad grasp is kept and inserted as it is.
         verify="succeed: {}" if out_region else "verify_grasp: {}",
         max_angle=90.0 if out_region else 20.0,
@@ -161,7 +162,13 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--rows", default=",".join(SEED_BASE), help="comma-separated rows to run")
     parser.add_argument("--max-bend", type=float, default=60.0, help="largest bend angle drawn, deg")
-    parser.add_argument("--force-grasps", type=int, default=6, help="grasps of held-out presses for the MAE")
+    parser.add_argument("--force-grasps", type=int, default=6, help="grasps of held-out presses for the MAE (0: skip)")
+    parser.add_argument(
+        "--k-lat",
+        type=float,
+        default=0.0001,
+        help="insert_wire's lateral compliance, m/N per period (default: trees/switchgear.yaml's; 0: the thesis')",
+    )
     args = parser.parse_args()
     rows = [r for r in args.rows.split(",") if r]
     unknown = set(rows) - set(SEED_BASE)
@@ -172,7 +179,7 @@ def main() -> None:
         rng = np.random.default_rng(SEED_BASE[row])
         for k in range(args.episodes):
             bend = float(rng.uniform(5.0, args.max_bend)) if row in ("closed_loop_c1", "closed_loop_c2") else 0.0
-            jobs.append((row, SEED_BASE[row] + k, bend))
+            jobs.append((row, SEED_BASE[row] + k, bend, args.k_lat))
     results: list[dict] = []
     with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
         for result in tqdm(pool.imap_unordered(episode, jobs), total=len(jobs), desc="episodes", file=sys.stderr):
@@ -210,7 +217,9 @@ def main() -> None:
             figures[f"{row}_by_bend_deg"] = bins
         for r in every:
             print(json.dumps(r), file=sys.stderr)
-    figures.update(force_mae(args.force_grasps, seed=7))
+    if args.force_grasps > 0:
+        figures.update(force_mae(args.force_grasps, seed=7))
+    figures["k_lat"] = args.k_lat
     figures["episodes"] = len(results)
     print(json.dumps(figures))
 

@@ -236,9 +236,9 @@ class PyBulletBackend:
         # sub-step's torque alone misses the inertial part (measured: 24 N·m off RNEA on
         # joint 1 in a plain joint move; the mean is within 0.3 N·m of it).
         self._torques = torques / substeps
-        # The wrist F/T likewise: the last sub-step alone carries a velocity step's whole
-        # impulse (a motion starting read 12 N on a free hand; the mean reads the hand's
-        # inertia, < 2 N).
+        # The wrist F/T likewise, the same tick's mean (on its own it changed little: 11.8 N
+        # for 12.1 N on a swinging free hand, whose inertia wrist_wrench removes, from each
+        # hand link's mean acceleration over the tick).
         self._wrist_reaction = reaction / substeps
         velocities = {
             link: np.array(p.getLinkState(self.robot.body, link, computeLinkVelocity=1, physicsClientId=c)[6])
