@@ -168,6 +168,7 @@ def test_grasp_creep_survives_a_change_of_the_physics_step() -> None:
         world.close()
 
 
+@pytest.mark.slow  # 17-19 s; the (slow) creep tests hold wires at rolled wrists too
 def test_the_fingers_are_one_mechanism_so_a_rolled_wrist_keeps_the_grip() -> None:
     # The gear the backend adds (the URDF's <mimic>): both fingers move together, and the
     # grip does not depend on how gravity pulls the fingers (0.1 kg each): with the wrist

@@ -202,6 +202,7 @@ def test_a_wire_put_back_after_a_retried_bad_grasp_lies_where_it_was(tree_file, 
     assert np.linalg.norm(truth["tip_after"][:2] - truth["tip"][:2]) < 0.004
 
 
+@pytest.mark.slow  # 25-30 s, two runs; tests/test_sim.py slides the wire in the fingers too
 def test_grasp_slip_slides_the_wire_says_so_and_the_side_camera_measures_it(tree_file, tmp_path) -> None:
     run_one_wire(tree_file, tmp_path / "clean")
     result, summary = run_one_wire(tree_file, tmp_path, inject=["grasp_slip:wire=W1,mm=8"])
