@@ -70,6 +70,9 @@ subtrees:
                             children:
                               - check: {key: insert_attempt, equals: 1}
                               - correct_pose: {}
+                        # k_lat: a lateral compliance the thesis' controller lacks (it knows the
+                        # hole's pose): here the blocks lie within 1 mm of nominal, twice the
+                        # clearance of W2's 4 mm ferrule in its 5 mm hole (README, Insertion).
                         - insert_wire: {terminal: "{connection.terminal}", mode: closed_loop, k_lat: 0.0001}
                         - verify_connection: {}
         - force_failure: {child: {subtree: put_back}}
