@@ -7,8 +7,8 @@ wire it has not grasped yet, ``retreat`` while it moves away from one it let go.
 hand has travelled :data:`TRIGGER_M` in that phase, the box is put where the hand will be
 :data:`AHEAD_S` later if it keeps its velocity and acceleration (its path extrapolated,
 never read from the plan: the world does not know the plan), pushed on along the way it
-moves until it clears the robot by :data:`CLEAR_M` (the first part of the arm in the way
-hits it: lifting, the forearm above the hand). It withdraws (the body is removed)
+moves until it clears the robot by :data:`CLEAR_M` and overlaps nothing else (the first
+part of the arm in the way hits it: lifting, the forearm above the hand). It withdraws (the body is removed)
 once the arm has been hit and then stood still for :data:`WITHDRAW_AFTER_S` (backed off);
 with ``stay=yes`` it stays until the tree moves on to another connection. A hand
 the arm went past without touching reaches in again (:data:`MAX_TRIES`), and each miss is
@@ -101,7 +101,7 @@ class Obstacle:
         self.body = p.createMultiBody(0.0, shape, look, basePosition=centre.tolist(), physicsClientId=self.client)
         for _ in range(MARCH_STEPS):  # never inside the robot: on along the way the hand moves
             close = p.getClosestPoints(self.body, self.robot, CLEAR_M, physicsClientId=self.client)
-            if not close:
+            if not close and not self._inside_something():
                 break
             centre = centre + direction * MARCH_M
             p.resetBasePositionAndOrientation(self.body, centre.tolist(), [0, 0, 0, 1], physicsClientId=self.client)
@@ -122,6 +122,18 @@ class Obstacle:
             )
         )
         return acts
+
+    def _inside_something(self) -> bool:
+        """The box overlaps a body of the cell (a wire, the rack, the table): a hand is not
+        made inside things, and PyBullet would throw them apart."""
+        assert self.body is not None
+        low, high = p.getAABB(self.body, physicsClientId=self.client)
+        for body, _ in p.getOverlappingObjects(low, high, physicsClientId=self.client) or ():
+            if body in (self.body, self.robot):
+                continue
+            if p.getClosestPoints(self.body, body, 0.0, physicsClientId=self.client):
+                return True
+        return False
 
     def _watch(self, now_s: float, scope: Scope, joint_speed: float) -> list[tuple[str, dict]]:
         assert self.body is not None
