@@ -124,9 +124,7 @@ class CollisionModel:
             placement = pin.SE3(np.asarray(body.pose, dtype=float))
             obj = pin.GeometryObject(body.name, 0, placement, coal.Box(*map(float, body.size_m)))
             self._cell.append(self.geometry.addGeometryObject(obj))
-        self.cell = tuple(cell)
         hand = self.model.getJointId(arm_joints[-1])
-        self._hand_joint = hand
         self._tcp_in_hand = self.model.frames[self.model.getFrameId("tcp")].placement
         # The held wire: a capsule on the hand, its pairs active only while it is held.
         self._held = self.geometry.addGeometryObject(
@@ -145,12 +143,11 @@ class CollisionModel:
         self._held_pairs += [(self._held, a) for a in self._robot if depth[a] <= 5]  # links 0-5
         for a, b in pairs + self._held_pairs:
             self.geometry.addCollisionPair(pin.CollisionPair(a, b))
-        self._pair_index = {(p.first, p.second): k for k, p in enumerate(self.geometry.collisionPairs)}
-        self._held_ks = [self._pair_index[pair] for pair in self._held_pairs]
+        index = {(p.first, p.second): k for k, p in enumerate(self.geometry.collisionPairs)}
+        self._held_ks = [index[pair] for pair in self._held_pairs]
         self._data = self.model.createData()
-        self._gdata = pin.GeometryData(self.geometry)
         self._holding = False
-        self._activate()
+        self._new_data()
         # Each arm joint's reach: from its origin to the end of the chain along the links
         # (an upper bound of how far any point past it is from its axis), plus the tool.
         placements = [np.linalg.norm(self.model.jointPlacements[j].translation) for j in range(self.model.njoints)]
@@ -172,23 +169,24 @@ class CollisionModel:
         obj = self.geometry.geometryObjects[self._held]
         obj.geometry = coal.Capsule(float(radius_m), length)  # radius, full length
         obj.placement = self._tcp_in_hand * in_tcp
-        self._gdata = pin.GeometryData(self.geometry)
         self._holding = True
-        self._activate()
+        self._new_data()
 
     def release(self) -> None:
         """Nothing is held any more."""
         self._holding = False
         self._activate()
 
-    @property
-    def holding(self) -> bool:
-        return self._holding
+    def _new_data(self) -> None:
+        """Fresh geometry data (after a geometry changed), every request with the margin."""
+        self._gdata = pin.GeometryData(self.geometry)
+        for request in self._gdata.collisionRequests:
+            request.security_margin = self.margin_m
+        self._activate()
 
     def _activate(self, off: Sequence[int] = ()) -> None:
         for k in range(len(self.geometry.collisionPairs)):
             self._gdata.activateCollisionPair(k)
-            self._gdata.collisionRequests[k].security_margin = self.margin_m
         for k in self._held_ks if not self._holding else ():
             self._gdata.deactivateCollisionPair(k)
         for k in off:
@@ -264,14 +262,6 @@ class CollisionModel:
                         del start[pair]  # came apart: from now on it counts
                         self._gdata.activateCollisionPair(pair)
             previous_q, t_prev = q, t
-        return None
-
-    def first_touch(self, qs: Sequence[np.ndarray], finger_m: float = 0.0) -> tuple[int, Collision] | None:
-        """For tests and tools: the first of the configurations ``qs`` where two bodies touch."""
-        for index, q in enumerate(qs):
-            hits = self.touching(np.asarray(q, dtype=float), finger_m)
-            if hits:
-                return index, self._collision(hits[0], 0.0)
         return None
 
 
