@@ -352,6 +352,7 @@ class MotionExecutor:
 
     def _collide(self, contact: Contact) -> None:
         """Brake, back off along the path it came, fail the motion (or servo) with the reason."""
+        assert self.monitor is not None  # only the monitor reports contacts
         owner: Any = self._servo if self._servo is not None else self._handle
         brake = plan_stop(*self._commanded(), self.limits)
         back = self._retreat_target(brake.final_q)
@@ -376,7 +377,7 @@ class MotionExecutor:
         if self.on_event is not None:
             self.on_event(
                 "motion.collision",
-                force_n=round(self.monitor.peak_force_n if self.monitor else contact.force_n, 2),
+                force_n=round(self.monitor.peak_force_n, 2),
                 torques_nm=[round(float(t), 2) for t in contact.torques_nm],
                 joint=contact.joint,
                 began_s=round(contact.began_s, 3),

@@ -88,7 +88,6 @@ class ContactMonitor:
         self._tare: np.ndarray | None = None
         self._began_s: float | None = None
         self.peak_force_n = 0.0
-        self.peak_torques_nm = np.zeros(self.model.nv)
 
     def reset(self) -> None:
         """A new motion: tare the wrist at its next reading."""
@@ -96,7 +95,6 @@ class ContactMonitor:
         self._tare = None
         self._began_s = None
         self.peak_force_n = 0.0
-        self.peak_torques_nm = np.zeros(self.model.nv)
 
     def external_torques(self, state: JointState) -> np.ndarray | None:
         """(n,) τ − RNEA(q, q̇, q̈), N·m; ``None`` on the first reading or without torques."""
@@ -119,7 +117,6 @@ class ContactMonitor:
         if torques is None:
             torques = np.zeros(self.model.nv)
         self.peak_force_n = max(self.peak_force_n, force)
-        self.peak_torques_nm = np.maximum(self.peak_torques_nm, np.abs(torques))
         limit_t = np.asarray(limits.torque_nm, dtype=float)
         # Contact begins where either signal first passes half its limit.
         if self._began_s is None and (force > limits.force_n / 2 or np.any(np.abs(torques) > limit_t / 2)):
