@@ -318,7 +318,7 @@ class InsertWire(_HoleSkill):
                             depth_mm=round(1000 * depth, 2),
                             force_n=[round(float(v), 2) for v in force],
                             raw_n=[round(float(v), 2) for v in estimator.raw_n],
-                            pad_n=round(float(frame.taxels_n.sum()), 2),
+                            pad_n=round(load_n, 2),
                             errors=None if step is None else [round(float(v), 4) for v in step.errors],
                             theta=None
                             if step is None
