@@ -99,13 +99,22 @@ class Obstacle:
         )
         centre = ahead + direction * HALF_M  # its near face where the hand will be
         self.body = p.createMultiBody(0.0, shape, look, basePosition=centre.tolist(), physicsClientId=self.client)
-        for _ in range(MARCH_STEPS):  # never inside the robot: on along the way the hand moves
+        placed = False
+        # Never inside the robot: on along the way the hand moves; never through the table
+        # (a hand comes from above it).
+        for _ in range(MARCH_STEPS):
+            if centre[2] < HALF_M:
+                break
             close = p.getClosestPoints(self.body, self.robot, CLEAR_M, physicsClientId=self.client)
             if not close and not self._inside_something():
+                placed = True
                 break
             centre = centre + direction * MARCH_M
+            # A teleport of the box itself, made this tick and touched by nothing yet: it is
+            # only being placed, and is left only where it clears the robot, overlaps nothing
+            # and stands above the table (tests/test_collision.py checks all three).
             p.resetBasePositionAndOrientation(self.body, centre.tolist(), [0, 0, 0, 1], physicsClientId=self.client)
-        else:  # the arm fills the way ahead: no room for a hand there (it reaches in later)
+        if not placed:  # the arm or the table fills the way ahead: no room for a hand (it reaches in later)
             p.removeBody(self.body, physicsClientId=self.client)
             self.body = None
             self.travelled_m = 0.0

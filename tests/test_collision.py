@@ -279,3 +279,43 @@ def test_a_collision_on_the_approach_is_retried_by_the_grasp_stage(tree_file, tm
     assert "collision during " in failed[0]["reason"]
     appeared = next(e for e in events if e["event"] == "fault.acted")
     assert "during approach" in appeared["what"] and appeared["sim_time_s"] < hit["detected_s"]
+
+
+def _inside(client: int, body: int, other: int, within_m: float = 0.0) -> bool:
+    import pybullet as p
+
+    return bool(p.getClosestPoints(body, other, within_m, physicsClientId=client))
+
+
+@pytest.mark.parametrize(
+    "velocity",
+    [(0.0, 0.1, 0.0), (0.0, 0.0, -0.1)],
+    ids=["sideways, first into the hand", "down, into the rack and the wires"],
+)
+def test_the_injected_obstacle_is_never_made_inside_the_robot_or_anything_else(velocity) -> None:
+    import pybullet as p
+
+    from sim.obstacle import CLEAR_M, TRIGGER_M, Obstacle
+    from wiring_bt.faults import Scope, parse_fault
+
+    world = World()
+    try:
+        above = world.backend.named_poses()["W1"].matrix()
+        above[2, 3] += 0.05
+        world.move_to(above)
+        backend = world.backend
+        client, robot = backend.client, backend.robot.body
+        obstacle = Obstacle(parse_fault("collision"), client, robot)
+        tcp = backend.tcp_pose()[:3, 3]
+        obstacle.travelled_m, obstacle.last_tcp = TRIGGER_M, tcp.copy()
+        acts = obstacle.update(1.0, Scope(wire="W1"), "transport", tcp, np.array(velocity), np.zeros(3), 0.1)
+        if velocity[2] == 0.0:  # sideways there is room: it must have been made
+            assert obstacle.body is not None and acts and "appeared" in acts[0][0]
+        if obstacle.body is not None:
+            low, _ = p.getAABB(obstacle.body, physicsClientId=client)
+            assert low[2] >= -1e-9  # above the table's top (z = 0), never under or through it
+            assert not _inside(client, obstacle.body, robot, CLEAR_M - 1e-4)
+            others = [b for b in range(p.getNumBodies(physicsClientId=client)) if b not in (robot, obstacle.body)]
+            assert not any(_inside(client, obstacle.body, b) for b in others)
+    finally:
+        world.close()
