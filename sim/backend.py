@@ -197,6 +197,8 @@ class PyBulletBackend:
             p.stepSimulation(physicsClientId=c)
         for name in scene.wires:
             self._set_asleep(name, True)
+        if scene.rope is not None:  # awake until it has come to rest (a tangled start settles)
+            self._set_asleep("rope", False)
         self._started = True
 
     def _make_cameras(self) -> dict[str, MountedCamera]:
@@ -515,15 +517,21 @@ class PyBulletBackend:
             self._awake.add(name)
 
     def _manage_sleep(self) -> None:
+        """Wires and the rope sleep while the TCP is far from them and they are still (a
+        resting rope costs 8 ms a physics step awake, measured); they wake as it comes near,
+        and Bullet wakes a sleeping body that something touches."""
         if self.scene is None:
             return
         tcp = self.tcp_pose()[:3, 3]
-        for name, slot in self.scene.wires.items():
-            near = np.min(np.linalg.norm(slot.wire.centreline() - tcp, axis=1)) < WAKE_DISTANCE_M
+        bodies = {name: slot.wire for name, slot in self.scene.wires.items()}
+        if self.scene.rope is not None:
+            bodies["rope"] = self.scene.rope
+        for name, wire in bodies.items():
+            near = np.min(np.linalg.norm(wire.centreline() - tcp, axis=1)) < WAKE_DISTANCE_M
             held = self.grasped_wire == name
             if (near or held) and name not in self._awake:
                 self._set_asleep(name, False)
-            elif not near and not held and name in self._awake and slot.wire.max_speed_m_s() < 1e-3:
+            elif not near and not held and name in self._awake and wire.max_speed_m_s() < 1e-3:
                 self._set_asleep(name, True)
 
     # sensors -------------------------------------------------------------------------------

@@ -66,6 +66,7 @@ _SCHEMA: dict[str, Any] = {
         "segments": _INT,
         "segment_length": _NUM,
         "colour": ("vector", 3),
+        "workspace": ("vector", 4),
     },
     "cameras": (
         "cameras",
@@ -570,31 +571,133 @@ def build_switchgear(
     return scene
 
 
+def _texture_image(rng: np.random.Generator, size: int = 512) -> np.ndarray:
+    """A procedural table-top texture (BGR uint8): wood grain, blotches, tiles or weave,
+    in random colours and scales (domain randomisation for the rope's segmenter, and the
+    run-time table: a real bench is never a uniform colour)."""
+    import cv2
+
+    kind = rng.integers(4)
+    u, v = np.meshgrid(np.arange(size), np.arange(size))
+    base, other = rng.uniform(0, 255, 3), rng.uniform(0, 255, 3)
+    if kind == 0:  # wood grain
+        noise = cv2.resize(rng.uniform(0, 1, (8, 8)), (size, size), interpolation=cv2.INTER_CUBIC)
+        t = 0.5 + 0.5 * np.sin(2 * np.pi * (v / rng.uniform(8, 40) + 3 * noise))
+    elif kind == 1:  # blotches
+        cells = int(rng.integers(4, 32))
+        t = cv2.resize(rng.uniform(0, 1, (cells, cells)), (size, size), interpolation=cv2.INTER_CUBIC)
+    elif kind == 2:  # tiles
+        pitch = int(rng.integers(16, 96))
+        t = (((u // pitch) + (v // pitch)) % 2).astype(float)
+        t = np.where((u % pitch < 2) | (v % pitch < 2), 0.5, t)
+    else:  # weave
+        pitch = rng.uniform(3, 10)
+        t = 0.5 + 0.25 * (np.sin(2 * np.pi * u / pitch) + np.sin(2 * np.pi * v / pitch))
+    t = np.clip(t + rng.normal(0, 0.05, t.shape), 0, 1)[..., None]
+    return (base * (1 - t) + other * t).astype(np.uint8)
+
+
+def _dress_table(client: int, rng: np.random.Generator, scene: Scene) -> None:
+    """Texture the table and lay flat clutter on it: paper, labels, strips of tape, drawn
+    into the texture (as flat as they are; separate thin bodies were drawn over the rope by
+    the TinyRenderer whatever their height, measured)."""
+    import os
+    import tempfile
+
+    import cv2
+
+    top = _texture_image(rng)  # 512 texels over the table's 1.2 m: 2.3 mm each
+    size = top.shape[0]
+    for _ in range(int(rng.integers(8, 24))):
+        if rng.random() < 0.4:  # tape, 5-14 mm wide: long and thin, like the rope but flat
+            extent = (rng.uniform(0.1, 0.35) * size, rng.uniform(0.004, 0.012) * size)
+        else:  # paper, labels
+            extent = (rng.uniform(0.03, 0.15) * size, rng.uniform(0.03, 0.1) * size)
+        box = cv2.boxPoints(((rng.uniform(0, size), rng.uniform(0, size)), extent, rng.uniform(0, 180)))
+        cv2.fillPoly(top, [box.astype(np.int32)], [int(c) for c in rng.uniform(0, 255, 3)])
+    # A PyBullet box maps its top face onto the last quarter of the texture in u and in v
+    # (measured: a texture coding each texel's (u, v) in its colour, seen by the top camera).
+    image = np.tile(top, (4, 4, 1))
+    with tempfile.TemporaryDirectory() as folder:
+        path = os.path.join(folder, "table.png")
+        cv2.imwrite(path, image)
+        texture = p.loadTexture(path, physicsClientId=client)
+    p.changeVisualShape(
+        scene.static_bodies["table"], -1, textureUniqueId=texture, rgbaColor=[1, 1, 1, 1], physicsClientId=client
+    )
+
+
+def rope_spec(config: dict[str, Any]) -> WireSpec:
+    """The reshape rope (thesis ch. 5): soft, elastic, self-colliding.
+
+    shared/notes/rope-measurements.md: the wire's 2e-3 N·m cap made a stiff wire (a lift
+    raised it all in two straight arms; a dropped shape stood 4 mm high); 2e-4 N·m with
+    inertia ×10 drapes as a rope, keeps a dropped shape, and neither explodes (×1 did) nor
+    creeps (×1000 with a lower cap did). No plastic set: its rest shape stays straight, and
+    the table's friction holds whatever shape it is dropped in.
+    """
+    return WireSpec(
+        name="rope",
+        diameter_m=config["diameter"],
+        segments=config["segments"],
+        segment_length_m=config["segment_length"],
+        ferrule_length_m=0.005,
+        ferrule_diameter_m=config["diameter"],
+        rgba=(*config["colour"], 1.0),
+        mass_per_m_kg=0.02,
+        yield_moment_nm=2e-4,
+        inertia_scale=10.0,
+        plastic=False,
+        self_collision=True,
+    )
+
+
+def rope_start_angles(spec: WireSpec, rng: np.random.Generator | None) -> np.ndarray:
+    """Joint angles (2 per node) of a start shape: a smooth random curve in the table's
+    plane (two sine modes along the rope, up to ~200° of total turn), straight if no rng."""
+    joints = spec.segments - 1
+    angles = np.zeros((joints, 2))
+    if rng is not None:
+        s = (np.arange(joints) + 0.5) / joints
+        curvature = rng.uniform(-1, 1) * 0.12 + rng.uniform(-1, 1) * 0.18 * np.sin(math.pi * s * rng.choice([1, 2]))
+        angles[:, 0] = curvature
+    return angles.ravel()
+
+
 def build_reshape(
     client: int, config: dict[str, Any], rng: np.random.Generator, effects: FaultEffects, draw: Draw
 ) -> Scene:
+    place_rng = np.random.default_rng(rng.integers(2**63))
     scene = _robot_on_table(client, config)
     rope = config["rope"]
-    spec = WireSpec(
-        name="rope",
-        diameter_m=rope["diameter"],
-        segments=rope["segments"],
-        segment_length_m=rope["segment_length"],
-        ferrule_length_m=0.005,
-        ferrule_diameter_m=rope["diameter"],
-        rgba=(*rope["colour"], 1.0),
-        mass_per_m_kg=0.02,
-        yield_moment_nm=0.002,
-    )
+    spec = rope_spec(rope)
+    if draw.appearance:  # the rope's colour varies a little between training scenes
+        spec = replace(spec, rgba=(*np.clip(np.array(spec.rgba[:3]) + rng.uniform(-0.12, 0.12, 3), 0, 1), 1.0))
     start = np.array(rope["start"], dtype=float) + np.array([0.0, 0.0, spec.radius_m + 0.0005])
-    heading = math.radians(rope["direction_deg"] + (rng.uniform(-5, 5) if draw.placement else 0.0))
-    rest = np.zeros(2 * (spec.segments - 1))
+    heading = math.radians(rope["direction_deg"] + (place_rng.uniform(-10, 10) if draw.placement else 0.0))
+    angles = rope_start_angles(spec, place_rng if draw.placement else None)
     if effects.rope_tangled():
-        # A loop: the rope turns ~400° within its length and crosses itself; lift each turn
-        # slightly so that the crossing starts resolved instead of interpenetrating.
-        rest[0::2] = math.radians(400) / (spec.segments - 1)
-        rest[1::2] = -0.01
-    scene.rope = Wire(client, spec, transform(rot_z(heading), start), rest)
+        # A loop: the rope turns ~400° within its length and crosses itself; each turn
+        # lifted slightly so that the crossing starts resolved (self-collision keeps it so).
+        angles = np.zeros(2 * (spec.segments - 1))
+        angles[0::2] = math.radians(400) / (spec.segments - 1)
+        angles[1::2] = -0.01
+    scene.rope = Wire(client, spec, transform(rot_z(heading), start), rest_angles=np.zeros_like(angles))
+    scene.rope.set_shape(angles)
+    if draw.placement:
+        # Wherever its shape took it, the rope lies where the arm reaches it straight down
+        # and the top camera sees it (`rope.workspace`: x0, x1, y0, y1): its bounding box
+        # centred there, then moved at random within what is left.
+        x0, x1, y0, y1 = rope.get("workspace", (0.30, 0.62, -0.30, 0.30))
+        points = scene.rope.centreline()[:, :2]
+        low, high = points.min(axis=0), points.max(axis=0)
+        room = np.maximum(np.array([x1 - x0, y1 - y0]) / 2 - (high - low) / 2, 0.0)
+        centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2]) + place_rng.uniform(-1, 1, 2) * room
+        pose = scene.rope.root_pose()
+        pose[:2, 3] += centre - (low + high) / 2
+        scene.rope.place(pose)
+    if draw.placement or draw.appearance:
+        _dress_table(client, rng, scene)
     return scene
 
 

@@ -14,6 +14,7 @@ ferrule frame has its x along the ferrule axis pointing out of the tip.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -69,6 +70,10 @@ class WireSpec:
     spinning_friction: float = 0.0
     ferrule_rgba: tuple[float, float, float, float] = (0.75, 0.75, 0.72, 1.0)  # tinned copper
     defective: bool = False  # a bad-crimped ferrule (the detector's second class, thesis §2.5.1)
+    # A rope (thesis ch. 5) is elastic and soft: it keeps a dropped shape by the table's
+    # friction alone, takes no set, and cannot pass through itself.
+    plastic: bool = True
+    self_collision: bool = False
 
     @property
     def radius_m(self) -> float:
@@ -258,11 +263,19 @@ class Wire:
             linkParentIndices=parents,
             linkJointTypes=joint_types,
             linkJointAxis=axes,
+            flags=(p.URDF_USE_SELF_COLLISION | p.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT) if spec.self_collision else 0,
             physicsClientId=client,
         )
         self.joint_indices = list(range(2 * (n - 1)))
         self.ferrule_link = count - 1
         self.capsule_links = [-1, *range(1, 2 * (n - 1), 2)]
+        if spec.self_collision:
+            # Neighbouring capsules overlap at their shared node (and the ferrule its capsule):
+            # only links two or more nodes apart may touch (shared/notes: 5-7 contacts where a
+            # crossed rope lies on itself, stable).
+            solid = [*self.capsule_links, self.ferrule_link]
+            for a, b in itertools.pairwise(solid):
+                p.setCollisionFilterPair(self.body, self.body, a, b, 0, physicsClientId=client)
         base_inertia = _capsule_inertia(seg_mass, radius, length, spec.inertia_scale)
         p.changeDynamics(self.body, -1, mass=seg_mass, localInertiaDiagonal=base_inertia, physicsClientId=client)
         for link, inertia in enumerate(inertias):
@@ -319,6 +332,8 @@ class Wire:
         Returns:
             Whether any rest angle moved.
         """
+        if not self.spec.plastic:
+            return False
         angles = self.joint_angles()
         deviation = angles - self.rest
         limit = self.spec.elastic_angle_rad
@@ -328,6 +343,12 @@ class Wire:
         self.rest[over] = angles[over] - np.sign(deviation[over]) * limit
         self.drive()
         return True
+
+    def set_shape(self, angles: Sequence[float]) -> None:
+        """Put the joints at ``angles`` (2 per node), the rest shape kept: how an elastic
+        rope is laid out in a shape its friction must then hold."""
+        for joint, angle in zip(self.joint_indices, angles, strict=True):
+            p.resetJointState(self.body, joint, float(angle), physicsClientId=self.client)
 
     def set_rest_shape(self, rest_angles: Sequence[float], reset: bool = True) -> None:
         """Give the wire a new rest shape (a bent wire fault), optionally placing it there."""

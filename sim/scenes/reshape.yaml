@@ -11,12 +11,17 @@ rope:
   segments: 20
   segment_length: 0.025
   colour: [0.90, 0.45, 0.10]
+  # Where the seed may lay the rope (x0, x1, y0, y1): the arm reaches all of it straight
+  # down (nearer its base, x < 0.25, a vertical descent runs into joint 3's speed limit).
+  workspace: [0.30, 0.62, -0.30, 0.30]
 cameras:
   top:
-    width: 320
-    height: 240
-    fov_y: 60.0
-    eye: [0.45, 0.0, 0.80]
+    # 1.6 mm per pixel on the table (the 5 mm rope ~3 px wide: at 320x240 from 0.8 m it
+    # was 1-2 px, shared/notes/rope-measurements.md); the view is 0.76 x 0.57 m.
+    width: 480
+    height: 360
+    fov_y: 55.0
+    eye: [0.45, 0.0, 0.55]
     target: [0.45, 0.0, 0.0]
     up: [1.0, 0.0, 0.0]   # looking straight down: the image's up is away from the robot
 physics:
