@@ -14,6 +14,7 @@ from .detect_terminal import DetectTerminal
 from .grasp import GraspWire, PlaceWire, VerifyGrasp
 from .insert import InsertWire, VerifyConnection
 from .motion import MOTION_SKILLS
+from .reshape import ReshapeRope
 
 __all__ = ["SKILLS", "Skill", "SkillFailure", "register"]
 
@@ -27,6 +28,7 @@ SKILLS: tuple[type[Skill], ...] = (
     InsertWire,
     VerifyConnection,
     PlaceWire,
+    ReshapeRope,
 )
 
 

@@ -9,7 +9,7 @@ the wire, fingers across it; see ``wiring-bt skills move_to``) or a
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -25,19 +25,45 @@ GRIPPER_TIMEOUT_S = 3.0  # Panda fingers move at 0.05 m/s: 4 cm in 0.8 s, with m
 CLOSED_ON_NOTHING_M = 0.0005  # fingers closer than this hold nothing (the thinnest wire is 2 mm)
 
 
+def follow_handle(handle: Any, what: str) -> Iterator[None]:
+    """Yield until the executor has finished ``handle``. A contact that stopped it fails
+    (``collision during <what>: ...``) once the arm has backed off; so does a motion that
+    another replaced."""
+    while not handle.done:
+        failure = getattr(handle, "failure", None)
+        if failure and not handle.recovering:
+            raise SkillFailure(f"collision during {what}: {failure}")
+        if handle.cancelled:
+            raise SkillFailure("motion was cancelled by another motion")
+        yield
+
+
+def fingers_stopped(backend: Any, now_s: Callable[[], float]) -> Iterator[None]:
+    """Yield until the fingers have stopped: their width stays within GRIPPER_STILL_M for
+    GRIPPER_SETTLE_S, as a gripper reports a grasp (a squeezed wire twitches them by
+    hundredths of a millimetre); give up after a timeout."""
+    start = now_s()
+    still_since = None
+    anchor = backend.gripper_state().width_m
+    while now_s() - start < GRIPPER_TIMEOUT_S:
+        yield
+        width = backend.gripper_state().width_m
+        if abs(width - anchor) > GRIPPER_STILL_M:
+            anchor, still_since = width, None
+        elif still_since is None:
+            still_since = now_s()
+        elif now_s() - still_since >= GRIPPER_SETTLE_S:
+            return
+    raise SkillFailure(f"gripper still moving after {GRIPPER_TIMEOUT_S:g} s")
+
+
 class MotionSkill(Skill):
     """Shared helpers: wait for a motion handle, stop the arm when halted."""
 
     def follow(self, handle: Any) -> Iterator[None]:
         """Yield until the executor has finished ``handle``; a contact that stopped it fails
         the skill once the arm has backed off (the reason names the collision)."""
-        while not handle.done:
-            failure = getattr(handle, "failure", None)
-            if failure and not handle.recovering:
-                raise SkillFailure(f"collision during {self.NAME}: {failure}")
-            if handle.cancelled:
-                raise SkillFailure("motion was cancelled by another motion")
-            yield
+        yield from follow_handle(handle, self.NAME)
 
     def halt(self) -> None:
         if self.motion is not None:
@@ -140,22 +166,8 @@ class MoveLinear(MotionSkill):
 
 class GripperSkill(Skill):
     def wait_for_fingers(self) -> Iterator[None]:
-        """Yield until the fingers have stopped: their width stays within GRIPPER_STILL_M for
-        GRIPPER_SETTLE_S, as a gripper reports a grasp (a squeezed wire twitches them by
-        hundredths of a millimetre); give up after a timeout."""
-        start = self.clock.now_s
-        still_since = None
-        anchor = self.backend.gripper_state().width_m
-        while self.clock.now_s - start < GRIPPER_TIMEOUT_S:
-            yield
-            width = self.backend.gripper_state().width_m
-            if abs(width - anchor) > GRIPPER_STILL_M:
-                anchor, still_since = width, None
-            elif still_since is None:
-                still_since = self.clock.now_s
-            elif self.clock.now_s - still_since >= GRIPPER_SETTLE_S:
-                return
-        raise SkillFailure(f"gripper still moving after {GRIPPER_TIMEOUT_S:g} s")
+        """Yield until the fingers have stopped (:func:`fingers_stopped`)."""
+        yield from fingers_stopped(self.backend, lambda: self.clock.now_s)
 
     def close_on_object(self, force_n: float) -> Iterator[None]:
         """Close the fingers with ``force_n`` and wait until they stop; fail if they closed

@@ -42,6 +42,7 @@ CONSOLE_EVENTS = frozenset(
         "insert.result",
         "pull.tested",
         "place.released",
+        "reshape.step",
     }
 )
 
@@ -113,6 +114,7 @@ class EventLog:
         self.failures: list[dict[str, Any]] = []
         self.failures_total = 0
         self.tables: dict[str, list[dict[str, Any]]] = {}  # summary tables (connections, ...)
+        self.sections: dict[str, Any] = {}  # summary sections a skill reports (``reshape``)
         self._tries: dict[str, dict[str, int]] = {}  # for_each path -> retry path -> its tries
         self._rows: dict[str, dict[str, Any]] = {}  # for_each path -> skills' figures for its row
         self._item_started: dict[str, float] = {}  # for_each path -> robot time its item began
@@ -160,6 +162,8 @@ class EventLog:
             self._tabulate(event, fields)
         elif event == "node.absorbed":  # an inverter made these failures a success: none of the run's
             self._withdraw(f"{fields.get('node_path')}/", round(self.clock.now_s, 6))
+        if isinstance(fields.get("summary"), Mapping):  # a skill's section of summary.json
+            self.sections.update(fields["summary"])
         if isinstance(fields.get("row"), Mapping):  # a skill's figures for its item's row
             self._add_to_row(str(fields.get("node_path") or ""), fields["row"])
         getattr(self._log, level if level in ("debug", "info", "warning", "error") else "info")(event, **fields)

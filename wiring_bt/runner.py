@@ -242,6 +242,7 @@ class Runner:
             "wiring_bt_version": __version__,
         }
         summary.update(events.tables)
+        summary.update(events.sections)
         for fault in prepared.plan.faults:
             if not self._fault_acts.get(str(fault)) and status != "ERROR":
                 # Accepted, but its wire, terminal or try never came: say so, never pretend.

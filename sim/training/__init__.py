@@ -77,6 +77,32 @@ TRAINERS = (
         ),
         origin="sim",
     ),
+    Trainer(
+        "rope-segmenter",
+        "self-labelled randomised top-camera renders -> the rope U-Net whose mask reshaping reads (ch. 5-6)",
+        _lazy("sim.training.train_rope:train_rope_segmenter"),
+        (
+            Param("renders", "int", 400, "renders to make (a quarter held out)", minimum=8),
+            Param("seed", "int", 0, "seed of the scenes and of training", minimum=0),
+            Param("steps", "int", 1500, "training steps (batches of 16 crops)", minimum=1),
+            Param("out", "str", "", "weights file (default: the shipped rope_segmenter.pt)"),
+            Param("workers", "int", 2, "processes rendering", minimum=1),
+        ),
+        origin="sim",
+    ),
+    Trainer(
+        "reshape-dqn",
+        "pick-and-drops in the simulated reshape cell -> the DQN that picks the grasp cell (thesis §5.5.6)",
+        _lazy("sim.training.train_reshape:train_reshape_dqn"),
+        (
+            Param("demonstrations", "int", 200, "transitions the scripted expert demonstrates first", minimum=0),
+            Param("autonomous", "int", 300, "transitions of autonomous (epsilon-greedy) exploration", minimum=0),
+            Param("seed", "int", 0, "seed of the worlds and of training", minimum=0),
+            Param("out", "str", "", "weights file (default: the shipped reshape_dqn.pt)"),
+            Param("workers", "int", 2, "worlds run side by side, one process each", minimum=1),
+        ),
+        origin="sim",
+    ),
 )
 
 

@@ -27,7 +27,8 @@ again is one.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -191,6 +192,30 @@ class CollisionModel:
             self._gdata.deactivateCollisionPair(k)
         for k in off:
             self._gdata.deactivateCollisionPair(k)
+
+    @contextlib.contextmanager
+    def close_to(self, body: str, margin_m: float) -> Iterator[None]:
+        """Within this block, the robot may come within ``margin_m`` (instead of the margin)
+        of cell body ``body``: fingers that must reach down to a rope on the table, 2 mm
+        above it. Touching it is still a collision.
+
+        Raises:
+            ValueError: no such body in the cell model, or a negative margin.
+        """
+        if margin_m < 0:
+            raise ValueError(f"close_to: margin {margin_m} m must not be negative")
+        cell = [c for c in self._cell if self.geometry.geometryObjects[c].name == body]
+        if not cell:
+            known = ", ".join(self.geometry.geometryObjects[c].name for c in self._cell) or "none"
+            raise ValueError(f"close_to: no body '{body}' in the cell model (bodies: {known})")
+        ks = [k for k, pair in enumerate(self.geometry.collisionPairs) if pair.second in cell or pair.first in cell]
+        for k in ks:
+            self._gdata.collisionRequests[k].security_margin = float(margin_m)
+        try:
+            yield
+        finally:
+            for k in ks:
+                self._gdata.collisionRequests[k].security_margin = self.margin_m
 
     # -- checks --------------------------------------------------------------------------
     def _full_q(self, q: np.ndarray, finger_m: float) -> np.ndarray:

@@ -143,6 +143,16 @@ class MotionExecutor:
             self.collision.release()
 
     @contextlib.contextmanager
+    def close_to(self, body: str, margin_m: float) -> Iterator[None]:
+        """Within this block, planned paths may come within ``margin_m`` of cell body
+        ``body`` (:meth:`CollisionModel.close_to`): fingers reaching down to the table."""
+        if self.collision is None:
+            yield
+            return
+        with self.collision.close_to(body, margin_m):
+            yield
+
+    @contextlib.contextmanager
     def expect_contact(self, force_n: float) -> Iterator[None]:
         """Within this block the contact monitor trips beyond ``force_n`` at the tool (and the
         joint limits scaled alike, :meth:`ContactLimits.scaled`): a skill that touches on

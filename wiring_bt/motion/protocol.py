@@ -62,5 +62,8 @@ class Motion(Protocol):
     def release_wire(self) -> None:
         """The fingers let go of it."""
 
+    def close_to(self, body: str, margin_m: float) -> AbstractContextManager[None]:
+        """``with motion.close_to("table", 0.0005):`` paths may pass that near the body."""
+
     def expect_contact(self, force_n: float) -> AbstractContextManager[None]:
         """``with motion.expect_contact(f):`` the skill touches on purpose, up to ``f`` N."""

@@ -1,0 +1,147 @@
+"""Rope reshaping, as thesis §5.6 measured it: over 30 scenarios (a start shape drawn by a
+world's seed × a target shape), the share that reaches q > 0.9 in fewer than 12 and fewer
+than 18 pick-and-drops, for the DQN (the shipped weights), the scripted expert and random
+valid grasps, each on the same scenarios in the same run; and the rope segmenter's IoU on
+renders of worlds no training render came from.
+
+Each episode runs the reshape cell with the real arm and the real perception (the same
+code as the ``reshape_rope`` skill: :class:`sim.training.reshape_env.ReshapeEnv`), up to 17
+pick-and-drops (the 18th would not count for "< 18").
+
+    python benchmarks/reshape.py [--scenarios 30] [--workers 2] [--policies dqn,expert,random]
+
+Last line: {"dqn_lt12": ..., "dqn_lt18": ..., "expert_lt12": ..., "random_lt12": ...,
+"mask_iou": ..., "scenarios": 30, ...}
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import statistics
+import sys
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+REPO = Path(__file__).resolve().parents[1]
+SEED_BASE = 7_000_000  # scenario i: the world of seed SEED_BASE + i (no training world is one)
+MAX_STEPS = 17
+GOAL = 0.9
+
+
+def scenario(i: int) -> tuple[int, tuple[str, float]]:
+    from skills.reshape_shapes import TARGET_SHAPES
+
+    return SEED_BASE + i, TARGET_SHAPES[i % len(TARGET_SHAPES)]
+
+
+def episode(job: tuple[int, str]) -> dict:
+    """One scenario with one policy: the overlap after each step."""
+    import torch
+
+    from sim.training.reshape_env import ReshapeEnv
+    from skills.learning.reshape_dqn import best_cell, load_dqn
+    from skills.reshape import expert_cell, random_cell
+
+    torch.set_num_threads(1)
+    i, policy = job
+    seed, target = scenario(i)
+    rng = np.random.default_rng([seed, 0xBE9C])
+    env = ReshapeEnv(seed, target)
+    dqn = load_dqn() if policy == "dqn" else None
+    overlaps, voids, lost = [], 0, False
+    try:
+        observation = env.observe()
+        overlaps.append(observation.q)
+        for _ in range(MAX_STEPS):
+            if observation.q > GOAL:
+                break
+            s = env.choosable(observation.s)
+            if policy == "dqn":
+                cell = best_cell(dqn, s)
+            elif policy == "expert":
+                cell = expert_cell(s, observation.view, env.target, observation.view.mask.shape)
+            else:
+                cell = random_cell(s, rng)
+            after, _, void = env.step(observation, cell)
+            voids += int(void)
+            if after is None:
+                lost = True
+                break
+            observation = after
+            overlaps.append(observation.q)
+    finally:
+        env.close()
+    reached = next((k for k, q in enumerate(overlaps) if q > GOAL), None)
+    return {
+        "scenario": i,
+        "seed": seed,
+        "target": f"{target[0]}@{target[1]:g}",
+        "policy": policy,
+        "steps_to_goal": reached,
+        "overlaps": [round(q, 3) for q in overlaps],
+        "void_grasps": voids,
+        "lost": lost,
+        "robot_s": round(env.driver.time_s, 1),
+    }
+
+
+def mask_iou(renders: int) -> float:
+    from sim.training.rope_data import render_rope
+    from skills.learning.rope_segmenter import iou, load_segmenter, rope_mask
+
+    model = load_segmenter()
+    scores = []
+    for k in range(renders):
+        sample = render_rope(SEED_BASE + 500 + k)
+        scores.append(iou(rope_mask(model, sample.image_rgb), sample.mask))
+    return float(np.mean(scores))
+
+
+def main() -> None:
+    sys.path.insert(0, str(REPO))
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--scenarios", type=int, default=30)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--policies", default="dqn,expert,random")
+    parser.add_argument("--renders", type=int, default=40, help="held-out renders for the mask IoU")
+    parser.add_argument("--quick", action="store_true", help="6 scenarios, 10 renders")
+    args = parser.parse_args()
+    if args.quick:
+        args.scenarios, args.renders = 6, 10
+    policies = args.policies.split(",")
+    jobs = [(i, policy) for i in range(args.scenarios) for policy in policies]
+    with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
+        rows = list(tqdm(pool.imap(episode, jobs), total=len(jobs), desc="episodes"))
+    iou = mask_iou(args.renders)
+    figures: dict = {}
+    print(f"{'policy':<8} {'<12':>6} {'<18':>6} {'median steps':>13} {'median final q':>15}")
+    for policy in policies:
+        mine = [r for r in rows if r["policy"] == policy]
+        steps = [r["steps_to_goal"] for r in mine]
+        lt12 = sum(1 for s in steps if s is not None and s < 12) / len(mine)
+        lt18 = sum(1 for s in steps if s is not None and s < 18) / len(mine)
+        reached = [s for s in steps if s is not None]
+        median_steps = statistics.median(reached) if reached else None
+        final = statistics.median(r["overlaps"][-1] for r in mine)
+        print(f"{policy:<8} {lt12:>6.3f} {lt18:>6.3f} {median_steps!s:>13} {final:>15.3f}")
+        figures[f"{policy}_lt12"] = round(lt12, 3)
+        figures[f"{policy}_lt18"] = round(lt18, 3)
+        figures[f"{policy}_median_steps"] = median_steps
+        figures[f"{policy}_void_grasps"] = sum(r["void_grasps"] for r in mine)
+    for r in rows:
+        if r["steps_to_goal"] is None:
+            print(f"  not reached: scenario {r['scenario']} ({r['target']}, seed {r['seed']}) {r['policy']}: "
+                  f"q {r['overlaps'][0]} -> {r['overlaps'][-1]}{' (rope lost)' if r['lost'] else ''}")  # fmt: skip
+    print(f"segmenter IoU on {args.renders} held-out renders: {iou:.3f}")
+    figures.update(
+        mask_iou=round(iou, 4), scenarios=args.scenarios, seeds=f"{SEED_BASE}-{SEED_BASE + args.scenarios - 1}"
+    )
+    print(json.dumps(figures))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,138 @@
+"""The reshaping environment the DQN learns in (thesis §5.4-5.5): the simulated reshape
+cell driven tick by tick, with the same perception, action planning and pick-and-drop as
+the ``reshape_rope`` skill (:mod:`skills.reshape`), so that what the agent learns from is
+what it will meet in a run: the arm really grasps and drops the rope, the state comes from
+the top camera's RGB through the rope segmenter.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from skills.base import SkillFailure
+from skills.perception.rope import NoRope, overlap, state
+from skills.reshape import (
+    PARK_RAD,
+    Hands,
+    RopeView,
+    TableCamera,
+    Target,
+    observe,
+    park,
+    pick_and_drop,
+    plan_action,
+    poses_for,
+    target_from_points,
+)
+from skills.reshape_shapes import shape_points
+from wiring_bt.backend import BackendConfig
+from wiring_bt.drive import Driver
+from wiring_bt.faults import FaultPlan, parse_fault
+
+K_REWARD = 10.0  # k of eq. 5.3
+
+
+def reward(q_before: float, q_after: float, void: bool, k: float = K_REWARD) -> float:
+    """Eq. 5.3: k·[1 + Δq / (1 − q)] for a gain, k/2 for a loss (or no change), 0 when void."""
+    if void:
+        return 0.0
+    gain = q_after - q_before
+    if gain <= 0:
+        return k / 2
+    return k * (1 + gain / max(1 - q_before, 1e-6))
+
+
+@dataclass
+class Observation:
+    s: np.ndarray  # (10, 16) state
+    q: float
+    view: RopeView
+
+
+class ReshapeEnv:
+    """One reshape world of seed ``seed`` with a target shape; ``step`` does a pick-and-drop."""
+
+    def __init__(self, seed: int, target: tuple[str, float], tangled: bool = False, segmenter: Any = None):
+        from sim.backend import PyBulletBackend
+        from skills.learning.rope_segmenter import load_segmenter, rope_mask
+
+        model = segmenter or load_segmenter()
+        self.segment = lambda image: rope_mask(model, image)
+        backend = PyBulletBackend(BackendConfig(kind="pybullet", scene="reshape", seed=seed))
+        backend.start(FaultPlan([parse_fault("rope_tangle")] if tangled else []))
+        self.driver = Driver(backend, guarded=True)
+        self.hands = Hands(backend, self.driver.motion, lambda: self.driver.time_s)
+        self._run(park(self.hands, np.array(PARK_RAD), "reshape"))
+        frame = backend.capture("top")
+        self.camera = TableCamera(frame.K, frame.T_world_cam, frame.image_rgb.shape[:2])
+        self.set_target(target)
+        self.steps = 0
+        self.last_failure: str | None = None
+        self.refused: set[tuple[int, int]] = set()
+
+    def set_target(self, target: tuple[str, float]) -> None:
+        """Aim at shape ``name`` turned to ``heading`` degrees, centred in the view."""
+        name, heading = target
+        centre = self.camera.to_table(np.array([[self.camera.shape[1] / 2, self.camera.shape[0] / 2]]))[0]
+        self.target: Target = target_from_points(
+            f"{name}@{heading:g}", shape_points(name, tuple(centre), heading), self.camera
+        )
+
+    def rescore(self, observation: Observation) -> Observation:
+        """The same view against the current target."""
+        s = state(observation.view.grid, self.target.grid)
+        return Observation(s, overlap(s), observation.view)
+
+    def close(self) -> None:
+        self.driver.close()
+
+    def _run(self, steps: Iterator[None]) -> None:
+        for _ in steps:
+            self.driver.tick()
+
+    def observe(self) -> Observation:
+        """Park, look, perceive (raises NoRope if the segmenter finds no rope)."""
+        self._run(park(self.hands, np.array(PARK_RAD), "reshape"))
+        self.driver.wait(0.2)
+        view = observe(self.segment(self.driver.backend.capture("top").image_rgb))
+        s = state(view.grid, self.target.grid)
+        return Observation(s, overlap(s), view)
+
+    def choosable(self, s: np.ndarray) -> np.ndarray:
+        """The state as a policy should choose from it: refused cells marked empty."""
+        s = s.copy()
+        for cell in self.refused:
+            s[cell] = min(int(s[cell]), 1)
+        return s
+
+    def step(self, observation: Observation, cell: tuple[int, int]) -> tuple[Observation | None, float, bool]:
+        """Grasp in ``cell``, drop on the projection; the next observation (None if the
+        rope is lost from view), the reward (eq. 5.3) and whether the grasp was void."""
+        void = observation.s[cell] < 2
+        self.last_failure = None
+        if not void:
+            action = plan_action(cell, observation.view, self.target)
+            grasp, release = poses_for(action, self.camera)
+            try:
+                self._run(pick_and_drop(self.hands, grasp, release))
+                self.refused.clear()
+            except SkillFailure as exc:
+                # Nothing grasped, a path refused, a contact: the action did not do what
+                # it meant to, and counts as void (reward 0); a refused cell is not chosen
+                # again until an action succeeds.
+                self.last_failure = str(exc)
+                void = True
+                if not str(exc).startswith("nothing grasped"):
+                    self.refused.add(cell)
+                    self.driver.motion.stop()
+                    self.driver.wait(0.5)
+        self.steps += 1
+        try:
+            after = self.observe()
+        except NoRope:
+            return None, 0.0, void
+        return after, reward(observation.q, after.q, void), void

@@ -1,0 +1,322 @@
+"""``wiring-bt train reshape-dqn``: the reshaping agent of thesis §5.5.6, trained in the
+simulated cell with the real arm and the real perception (:mod:`sim.training.reshape_env`).
+
+As §5.5.6 says:
+- the shaped reward of eq. 5.3 (k = 10; k/2 for an overlap loss; 0 for a void grasp);
+- prioritised experience replay, stochastic rank-based (P(i) ∝ rank(i)^-α, α = 0.7, with
+  importance weights, β = 0.5), batches of 132, Adam at 1e-4, γ = 0.5;
+- first demonstrations (the scripted expert picks, the agent only records: 200 transitions,
+  the target changed as soon as q reaches q_Th = 0.5), then autonomous exploration
+  (ε-greedy from 0.7 down to 0.1; q_Th raised by 0.1 every 50 transitions up to 0.8);
+- 30 target shapes (:data:`skills.reshape_shapes.TARGET_SHAPES`), changed every 15
+  transitions or whenever q reaches q_Th.
+The target y = r + γ·Q(s', argmax_a' Q(s', a')) takes a' over valid cells (the rope's), with
+a target network refreshed every 100 updates; a transition that reaches q_Th ends its
+episode (y = r). Mirror images of every transition (the cell and its physics are
+symmetric under a flip of the image) are replayed too.
+
+Two worlds run side by side in worker processes (``workers``); the learner decides their
+actions in turn. Deterministic for a seed and a worker count: world w's seeds are
+``seed * 100000 + 1000 * w + k``, the learner's draws come from its own generator, and
+torch runs on one thread with deterministic algorithms.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from skills.learning.reshape_dqn import WEIGHTS, ReshapeDQN, q_values, save_dqn, valid_cells
+from skills.reshape_shapes import TARGET_SHAPES
+
+DEMONSTRATIONS = 200
+AUTONOMOUS = 300
+GAMMA = 0.5
+BATCH = 132
+LEARNING_RATE = 1e-4
+ALPHA, BETA = 0.7, 0.5
+EPSILON = (0.7, 0.1)
+Q_THRESHOLD = (0.5, 0.8)
+Q_STEP, Q_EVERY = 0.1, 50
+RETARGET_EVERY = 15
+UPDATES_PER_TRANSITION = 8
+TARGET_SYNC = 100
+
+
+@dataclass
+class Transition:
+    s: np.ndarray
+    cell: tuple[int, int]
+    r: float
+    s_next: np.ndarray | None  # None: the episode ended (q reached q_Th, or the rope was lost)
+
+
+def mirrored(t: Transition) -> list[Transition]:
+    """The transition and its three mirror images (left-right, up-down, both)."""
+    rows, cols = t.s.shape
+    out = []
+    for flip_rows in (False, True):
+        for flip_cols in (False, True):
+
+            def f(a: np.ndarray | None, fr: bool = flip_rows, fc: bool = flip_cols) -> np.ndarray | None:
+                if a is None:
+                    return None
+                return a[:: -1 if fr else 1, :: -1 if fc else 1].copy()
+
+            i, j = t.cell
+            cell = (rows - 1 - i if flip_rows else i, cols - 1 - j if flip_cols else j)
+            out.append(Transition(f(t.s), cell, t.r, f(t.s_next)))  # type: ignore[arg-type]
+    return out
+
+
+class RankReplay:
+    """Stochastic rank-based prioritised replay (Schaul et al., the thesis' [123])."""
+
+    def __init__(self, rng: np.random.Generator):
+        self.items: list[Transition] = []
+        self.errors: list[float] = []
+        self.rng = rng
+
+    def add(self, transition: Transition) -> None:
+        self.items.append(transition)
+        self.errors.append(max(self.errors, default=1.0))  # new ones are seen soon
+
+    def sample(self, size: int) -> tuple[list[int], np.ndarray]:
+        order = np.argsort(-np.asarray(self.errors), kind="stable")
+        ranks = np.empty(len(order), dtype=float)
+        ranks[order] = np.arange(1, len(order) + 1)
+        p = ranks**-ALPHA
+        p /= p.sum()
+        index = self.rng.choice(len(self.items), size=size, p=p)
+        weights = (len(self.items) * p[index]) ** -BETA
+        return list(index), weights / weights.max()
+
+    def update(self, index: list[int], errors: np.ndarray) -> None:
+        for i, e in zip(index, errors, strict=True):
+            self.errors[i] = float(e)
+
+
+def _targets(model: ReshapeDQN, target_net: ReshapeDQN, batch: list[Transition]) -> torch.Tensor:
+    y = torch.tensor([t.r for t in batch], dtype=torch.float32)
+    nexts = [(n, t.s_next) for n, t in enumerate(batch) if t.s_next is not None]
+    if nexts:
+        states = torch.from_numpy(np.array([s for _, s in nexts], dtype=np.float32))[:, None]
+        valid = torch.from_numpy(np.array([valid_cells(s) for _, s in nexts]))
+        with torch.no_grad():
+            chosen = model(states).masked_fill(~valid, -1e9).flatten(1).argmax(dim=1)
+            value = target_net(states).flatten(1).gather(1, chosen[:, None])[:, 0]
+            value = torch.where(valid.flatten(1).any(dim=1), value, torch.zeros_like(value))
+        for (n, _), v in zip(nexts, value, strict=True):
+            y[n] += GAMMA * v
+    return y
+
+
+def learn(model: ReshapeDQN, target_net: ReshapeDQN, optimiser: Any, replay: RankReplay) -> float:
+    index, weights = replay.sample(min(BATCH, len(replay.items)))
+    batch = [replay.items[i] for i in index]
+    states = torch.from_numpy(np.array([t.s for t in batch], dtype=np.float32))[:, None]
+    cells = torch.tensor([t.cell[0] * t.s.shape[1] + t.cell[1] for t in batch])
+    y = _targets(model, target_net, batch)
+    model.train()
+    q = model(states).flatten(1).gather(1, cells[:, None])[:, 0]
+    loss = (
+        torch.from_numpy(weights.astype(np.float32)) * torch.nn.functional.smooth_l1_loss(q, y, reduction="none")
+    ).mean()
+    optimiser.zero_grad()
+    loss.backward()
+    optimiser.step()
+    model.eval()
+    replay.update(index, (q - y).abs().detach().numpy())
+    return float(loss.item())
+
+
+# -- the worlds, in worker processes --------------------------------------------------------
+def _worker(connection: Any, seeds: list[int]) -> None:
+    from skills.perception.rope import NoRope
+    from skills.reshape import expert_cell
+
+    from .reshape_env import ReshapeEnv
+
+    torch.set_num_threads(1)
+    seeds = list(seeds)
+    env: ReshapeEnv | None = None
+    observation = None
+
+    def fresh(target: tuple[str, float]) -> Any:
+        nonlocal env
+        while True:
+            if env is not None:
+                env.close()
+            env = ReshapeEnv(seeds.pop(0), target)
+            try:
+                return env.observe()
+            except NoRope:
+                continue
+
+    while True:
+        command, argument = connection.recv()
+        if command == "close":
+            if env is not None:
+                env.close()
+            connection.send(None)
+            return
+        if command == "target":  # a new target on the same rope (§5.5.6), or a new world
+            target, new_world = argument
+            if new_world or env is None:
+                observation = fresh(target)
+            else:
+                env.set_target(target)
+                observation = env.rescore(observation)
+            connection.send((observation.s, observation.q, observation.view.loops, env.choosable(observation.s)))
+        elif command == "act":  # argument: a cell, or None for the expert's choice
+            choosable = env.choosable(observation.s)
+            cell = argument or expert_cell(choosable, observation.view, env.target, observation.view.mask.shape)
+            after, r, void = env.step(observation, cell)
+            if after is not None:
+                observation = after
+            answer = None if after is None else (after.s, after.q, after.view.loops, env.choosable(after.s))
+            connection.send((cell, r, void, answer))
+
+
+class Worlds:
+    """``count`` reshape worlds in worker processes."""
+
+    def __init__(self, count: int, seed: int):
+        context = multiprocessing.get_context("spawn")
+        self.connections, self.processes = [], []
+        for w in range(count):
+            mine, theirs = context.Pipe()
+            seeds = [seed * 100000 + 1000 * w + k for k in range(1000)]
+            process = context.Process(target=_worker, args=(theirs, seeds), daemon=True)
+            process.start()
+            self.connections.append(mine)
+            self.processes.append(process)
+
+    def ask(self, w: int, command: str, argument: Any) -> None:
+        self.connections[w].send((command, argument))
+
+    def answer(self, w: int) -> Any:
+        return self.connections[w].recv()
+
+    def close(self) -> None:
+        for w in range(len(self.connections)):
+            self.ask(w, "close", None)
+            self.answer(w)
+        for process in self.processes:
+            process.join(timeout=10)
+
+
+def train_reshape_dqn(
+    demonstrations: int = DEMONSTRATIONS,
+    autonomous: int = AUTONOMOUS,
+    seed: int = 0,
+    out: str = "",
+    workers: int = 2,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Demonstrations, then autonomous exploration, learning after every transition."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    torch.manual_seed(seed)
+    torch.use_deterministic_algorithms(True)
+    rng = np.random.default_rng([seed, 0xD09])
+    started = time.perf_counter()
+    model, target_net = ReshapeDQN(), ReshapeDQN()
+    target_net.load_state_dict(model.state_dict())
+    model.eval()
+    target_net.eval()
+    optimiser = torch.optim.Adam(model.parameters(), lr=LEARNING_RATE)
+    replay = RankReplay(rng)
+    worlds = Worlds(workers, seed)
+    total = demonstrations + autonomous
+    done = 0
+    updates = 0
+    losses: list[float] = []
+    rewards: list[float] = []
+    reached = 0
+    voids = 0
+    # Per world: its state, its overlap, its target's transitions so far.
+    current: list[Any] = [None] * workers
+    since_target = [0] * workers
+    bar = tqdm(total=total, desc="reshape transitions", disable=not progress)
+    try:
+
+        def retarget(w: int, new_world: bool) -> None:
+            name, heading = TARGET_SHAPES[int(rng.integers(len(TARGET_SHAPES)))]
+            worlds.ask(w, "target", ((name, heading), new_world))
+            current[w] = worlds.answer(w)
+            since_target[w] = 0
+
+        for w in range(workers):
+            retarget(w, True)
+        while done < total:
+            demo = done < demonstrations
+            q_threshold = Q_THRESHOLD[0]
+            if not demo:
+                q_threshold = min(Q_THRESHOLD[1], Q_THRESHOLD[0] + Q_STEP * ((done - demonstrations) // Q_EVERY))
+            epsilon = EPSILON[0] + (EPSILON[1] - EPSILON[0]) * max(0, done - demonstrations) / max(1, autonomous)
+            batch = list(range(min(workers, total - done)))
+            asked = []
+            for w in batch:
+                s = current[w][3]  # refused cells marked empty
+                if demo:
+                    choice = None
+                elif rng.random() < epsilon:
+                    cells = np.argwhere(valid_cells(s))
+                    choice = tuple(int(v) for v in cells[int(rng.integers(len(cells)))])
+                else:
+                    q = np.where(valid_cells(s), q_values(model, s), -np.inf)
+                    choice = tuple(int(v) for v in np.unravel_index(int(np.argmax(q)), q.shape))
+                worlds.ask(w, "act", choice)
+                asked.append(w)
+            for w in asked:
+                cell, r, void, after = worlds.answer(w)
+                s = current[w][0]
+                ended = after is None or after[1] >= q_threshold
+                for t in mirrored(Transition(s, cell, r, None if ended else after[0])):
+                    replay.add(t)
+                rewards.append(r)
+                voids += int(void)
+                reached += int(after is not None and after[1] >= q_threshold)
+                done += 1
+                since_target[w] += 1
+                bar.update(1)
+                for _ in range(UPDATES_PER_TRANSITION):
+                    losses.append(learn(model, target_net, optimiser, replay))
+                    updates += 1
+                    if updates % TARGET_SYNC == 0:
+                        target_net.load_state_dict(model.state_dict())
+                if after is None or after[2] > 0:  # lost or crossed: a fresh world
+                    retarget(w, True)
+                elif ended or since_target[w] >= RETARGET_EVERY:
+                    current[w] = after
+                    retarget(w, False)
+                else:
+                    current[w] = after
+            bar.set_postfix(reward=f"{np.mean(rewards[-20:]):.1f}", reached=reached)
+    finally:
+        bar.close()
+        worlds.close()
+        torch.set_num_threads(threads)
+    figures = {
+        "demonstrations": demonstrations,
+        "autonomous": autonomous,
+        "seed": seed,
+        "workers": workers,
+        "updates": updates,
+        "targets_reached": reached,
+        "void_grasps": voids,
+        "mean_reward_demonstrations": round(float(np.mean(rewards[:demonstrations])), 3),
+        "mean_reward_autonomous": round(float(np.mean(rewards[demonstrations:])), 3) if autonomous else None,
+        "loss_last": round(float(np.mean(losses[-100:])), 4) if losses else None,
+        "seconds": round(time.perf_counter() - started, 1),
+    }
+    save_dqn(model, Path(out) if out else WEIGHTS, figures)
+    return figures

@@ -1,0 +1,512 @@
+"""``reshape_rope`` and ``pick_and_drop``: rope reshaping by pick-and-drop (thesis ch. 5).
+
+Each step (§5.5.1, Fig. 5.5): the arm parks out of the top camera's view; the camera's RGB
+goes through the rope segmenter (never the simulator's state) to a mask; the mask gives the
+key-points path P^t and the 16 × 10 grid M_g (§5.5.2); the state s = 2·M_g + M_g* and the
+overlap q(s) follow (eq. 5.1-5.2). Until q reaches the goal, a policy picks the grasp cell
+(the DQN's argmax over valid cells, §5.5.5; or the scripted expert, or random valid cells,
+the benchmark's baselines); the grasp point is the path's key point in that cell, the
+release point its projection s = ⌊k·m/n + ½⌋ on the target's path with the ends matched
+(§5.5.3), and the gripper's yaw follows a line fitted to the rope in the cell, turned with
+the path so that the rope is not twisted on the way. Pick-and-drop as §5.3: 5 cm above,
+down, close, up, over, down, open, up — each motion planned and checked by the motion layer
+(the fingers may come within 0.5 mm of the table, never touch it).
+
+The pixel-to-table map is the top camera's ray through the pixel met with the table's
+plane (z = 0, known as the thesis' z_*).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from wiring_bt.errors import UserError
+from wiring_bt.registry import Param
+
+from .base import SkillFailure
+from .motion import CLOSED_ON_NOTHING_M, MotionSkill, fingers_stopped, follow_handle
+from .perception.geometry import pixel_ray, project
+from .perception.rope import (
+    NoRope,
+    RopePath,
+    cell_centre,
+    cell_of,
+    key_points,
+    overlap,
+    release_index,
+    resample,
+    spatial_grid,
+    state,
+)
+from .reshape_shapes import DEFAULT_TARGET, load_key_points, shape_points
+
+PARK_RAD = (0.0, -1.2, 0.0, -2.9, 0.0, 1.9, 0.785)  # the arm out of the top camera's view
+GRASP_Z_M = 0.010  # TCP over the table when grasping: the pads' lower edge 2 mm above it
+DROP_Z_M = 0.012
+LIFT_M = 0.05  # z' of §5.3
+TABLE_MARGIN_M = 0.0005  # how near the table the fingers' planned paths may come
+ROPE_WIDTH_M = 0.005
+KEY_POINTS = 32
+VOID_LIMIT = 3  # void grasps in a row: the step fails
+
+
+# -- what the top camera sees --------------------------------------------------------------
+@dataclass
+class TableCamera:
+    """The top camera's geometry: pixels to the table's plane and back."""
+
+    K: np.ndarray
+    T_world_cam: np.ndarray
+    shape: tuple[int, int]  # (H, W)
+    table_z_m: float = 0.0
+
+    def to_table(self, uv: np.ndarray) -> np.ndarray:
+        """(N, 2) pixels -> (N, 2) table points (x, y), m."""
+        origins, directions = pixel_ray(self.K, self.T_world_cam, np.atleast_2d(uv))
+        s = (self.table_z_m - origins[:, 2]) / directions[:, 2]
+        return (origins + s[:, None] * directions)[:, :2]
+
+    def to_pixels(self, xy: np.ndarray) -> np.ndarray:
+        """(N, 2) table points -> (N, 2) pixels."""
+        xy = np.atleast_2d(xy)
+        points = np.column_stack([xy, np.full(len(xy), self.table_z_m)])
+        return project(self.K, self.T_world_cam, points)[0]
+
+    def width_px(self, metres: float) -> float:
+        centre = np.array([[self.shape[1] / 2, self.shape[0] / 2]])
+        a = self.to_table(centre)[0]
+        b = self.to_pixels((a + np.array([metres, 0.0]))[None])[0]
+        return float(np.linalg.norm(b - centre[0]))
+
+
+@dataclass
+class RopeView:
+    """The rope as one frame shows it."""
+
+    mask: np.ndarray
+    path: RopePath
+    grid: np.ndarray
+    holes: list[np.ndarray]  # centroids (u, v) of the table the rope closes around
+
+    @property
+    def loops(self) -> int:
+        """How many loops the rope makes: where it crosses itself, it closes one."""
+        return len(self.holes)
+
+
+def holes_in(mask: np.ndarray, min_area_px: float = 30.0) -> list[np.ndarray]:
+    """The centroids of the mask's holes (a rope crossing itself closes a loop around the table)."""
+    contours, hierarchy = cv2.findContours(mask.astype(np.uint8), cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    if hierarchy is None:
+        return []
+    holes = []
+    for contour, links in zip(contours, hierarchy[0], strict=True):
+        if links[3] >= 0 and cv2.contourArea(contour) >= min_area_px:
+            holes.append(contour[:, 0, :].astype(float).mean(axis=0))
+    return holes
+
+
+def observe(mask: np.ndarray) -> RopeView:
+    """The path, the grid and the loops of a rope mask (raises NoRope)."""
+    closed = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).astype(bool)
+    return RopeView(closed, key_points(closed, KEY_POINTS), spatial_grid(closed), holes_in(closed))
+
+
+@dataclass
+class Target:
+    """A target shape as the grid and the path on the top camera's image."""
+
+    name: str
+    grid: np.ndarray
+    path: RopePath
+    points_m: np.ndarray | None = None
+
+
+def target_from_points(name: str, xy_m: np.ndarray, camera: TableCamera) -> Target:
+    """A target from table points along the rope: drawn as the rope would lie there."""
+    pixels = camera.to_pixels(resample(np.asarray(xy_m, dtype=float), 200))
+    mask = np.zeros(camera.shape, np.uint8)
+    width = max(1, round(camera.width_px(ROPE_WIDTH_M)))
+    cv2.polylines(mask, [pixels.round().astype(np.int32)], False, 1, width)
+    return Target(name, spatial_grid(mask.astype(bool)), RopePath(resample(pixels, KEY_POINTS)), np.asarray(xy_m))
+
+
+def check_target(target: str) -> None:
+    """Refuse a target that cannot be resolved, before anything moves (UserError)."""
+    suffix = Path(target).suffix.lower()
+    if suffix in (".yaml", ".yml", ".json"):
+        load_key_points(Path(target))
+    elif suffix in (".png", ".jpg", ".jpeg"):
+        if cv2.imread(target, cv2.IMREAD_COLOR) is None:
+            raise UserError(f"target image {target}: cannot be read")
+    else:
+        name, _, heading = target.partition("@")
+        shape_points(name)
+        try:
+            float(heading or 0.0)
+        except ValueError:
+            raise UserError(f"target '{target}': expected NAME or NAME@HEADING_DEG") from None
+
+
+def resolve_target(target: str, camera: TableCamera, segment: Any) -> Target:
+    """A named shape (``arc120``, ``u``, ... ``name@heading_deg``), a key-points file
+    (``.yaml``/``.json``, metres on the table) or an image of the rope in the target shape
+    (``.png``/``.jpg`` from the top camera, segmented as every frame is)."""
+    suffix = Path(target).suffix.lower()
+    if suffix in (".yaml", ".yml", ".json"):
+        return target_from_points(target, load_key_points(Path(target)), camera)
+    if suffix in (".png", ".jpg", ".jpeg"):
+        image = cv2.imread(target, cv2.IMREAD_COLOR)
+        if image is None:
+            raise UserError(f"target image {target}: cannot be read")
+        if image.shape[:2] != camera.shape:
+            raise UserError(f"target image {target}: {image.shape[1]}x{image.shape[0]}, the top camera's frames are "
+                            f"{camera.shape[1]}x{camera.shape[0]}")  # fmt: skip
+        try:
+            view = observe(segment(image[:, :, ::-1].copy()))
+        except NoRope as exc:
+            raise UserError(f"target image {target}: no rope in it ({exc})") from None
+        return Target(target, view.grid, view.path)
+    name, _, heading = target.partition("@")
+    try:
+        heading_deg = float(heading) if heading else 90.0
+    except ValueError:
+        raise UserError(f"target '{target}': expected NAME or NAME@HEADING_DEG") from None
+    centre = camera.to_table(np.array([[camera.shape[1] / 2, camera.shape[0] / 2]]))[0]
+    return target_from_points(target, shape_points(name, tuple(centre), heading_deg), camera)
+
+
+# -- deciding ------------------------------------------------------------------------------
+END_FIRST_PX = 12.0  # the expert puts the ends in place first while either is this far off
+
+
+def expert_cell(s: np.ndarray, view: RopeView, target: Target, shape: tuple[int, int]) -> tuple[int, int]:
+    """The scripted expert (the demonstrator of §5.5.6): the two ends first, the worse
+    placed one, while either is more than END_FIRST_PX from its place on the target (§5.6:
+    the agent "learns to stretch the DLO in only 2 steps by simply adjusting the two
+    extremities"); then, of the key points where the rope lies off the target (s = 2), the
+    one farthest from its projection on the target. Only points in valid cells (the
+    rope's) are picked."""
+    current = view.path.points_px
+    goal = target.path.matched_to(view.path).points_px
+    n, m = len(current), len(goal)
+    distances = np.array([np.linalg.norm(current[k] - goal[release_index(k, n, m)]) for k in range(n)])
+    valid = np.array([s[cell_of(point, shape)] >= 2 for point in current])
+    if not valid.any():
+        return random_cell(s, np.random.default_rng(0))
+    ends = [k for k in (1, n - 2) if valid[k]]
+    if ends and max(distances[k] for k in ends) > END_FIRST_PX:
+        k = max(ends, key=lambda i: distances[i])
+    else:
+        # Where the rope lies outside the target (s = 2) first: those cells are the misses.
+        astray = np.array([s[cell_of(point, shape)] == 2 for point in current])
+        pool = astray if astray.any() else valid
+        k = int(np.argmax(np.where(pool, distances, -1.0)))
+    return cell_of(current[k], shape)
+
+
+def random_cell(s: np.ndarray, rng: np.random.Generator) -> tuple[int, int]:
+    cells = np.argwhere(s >= 2)
+    i, j = cells[int(rng.integers(len(cells)))]
+    return int(i), int(j)
+
+
+@dataclass
+class Action:
+    """One pick-and-drop in pixels: where to grasp and release, and the rope's direction there."""
+
+    cell: tuple[int, int]
+    k: int
+    release: int
+    grasp_px: np.ndarray
+    grasp_dir_px: np.ndarray
+    release_px: np.ndarray
+    release_dir_px: np.ndarray
+
+
+UNTANGLE_PULL_M = 0.15  # an end is pulled this far out of its loop: past where it crosses
+
+
+def untangle_action(view: RopeView, camera: TableCamera, end: int = 0) -> Action:
+    """Undo a crossing: grasp an end of the rope and pull it straight out, away from the
+    loop it closes, by more than the length between the end and the crossing (a flat loop
+    is no knot: the pulled strand slides off the other, over it or from under it)."""
+    points = view.path.points_px
+    k = 0 if end == 0 else len(points) - 1
+    tip = points[k]
+    centre = min(view.holes, key=lambda c: float(np.linalg.norm(c - tip)))
+    out = tip - centre
+    out /= max(float(np.linalg.norm(out)), 1e-9)
+    reach_px = camera.width_px(UNTANGLE_PULL_M)
+    h, w = view.mask.shape
+    release = np.clip(tip + out * reach_px, [15, 15], [w - 15, h - 15])
+    along = view.path.tangent(k)
+    return Action(cell_of(tip, view.mask.shape), k, k, tip, along, release, out)
+
+
+def plan_action(cell: tuple[int, int], view: RopeView, target: Target) -> Action:
+    """The grasp key point in ``cell``, the gripper's direction there (a line fitted to the
+    rope's pixels in the cell, pointing along the path), its release point and direction."""
+    shape = view.mask.shape
+    points = view.path.points_px
+    inside = [k for k, pt in enumerate(points) if cell_of(pt, shape) == cell]
+    centre = cell_centre(cell, shape)
+    pool = inside or range(len(points))
+    k = min(pool, key=lambda i: float(np.linalg.norm(points[i] - centre)))
+    h, w = shape
+    rows, cols = view.grid.shape
+    r0, r1 = int(cell[0] * h / rows), int((cell[0] + 1) * h / rows)
+    c0, c1 = int(cell[1] * w / cols), int((cell[1] + 1) * w / cols)
+    ys, xs = np.nonzero(view.mask[r0:r1, c0:c1])
+    along = view.path.tangent(k)
+    direction = along
+    if len(xs) >= 5:
+        vx, vy, _, _ = cv2.fitLine(np.column_stack([xs + c0, ys + r0]).astype(np.float32), cv2.DIST_L2, 0, 0.01, 0.01)
+        fitted = np.array([float(vx[0]), float(vy[0])])
+        direction = fitted if fitted @ along >= 0 else -fitted
+    goal = target.path.matched_to(view.path)
+    s = release_index(k, len(points), len(goal.points_px))
+    return Action(cell, k, s, points[k], direction, goal.points_px[s], goal.tangent(s))
+
+
+# -- pick and drop -------------------------------------------------------------------------
+@dataclass
+class Hands:
+    """What pick-and-drop needs: the backend, the motion layer and the robot's clock (a
+    skill's, or a training loop's driver)."""
+
+    backend: Any
+    motion: Any
+    now_s: Callable[[], float]
+
+
+def tcp_over(xy: np.ndarray, direction_xy: np.ndarray, z_m: float) -> np.ndarray:
+    """The TCP pose over table point ``xy``: z down, x along the rope (fingers across it)."""
+    x = np.array([direction_xy[0], direction_xy[1], 0.0])
+    x /= np.linalg.norm(x)
+    z = np.array([0.0, 0.0, -1.0])
+    pose = np.eye(4)
+    pose[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    pose[:3, 3] = [xy[0], xy[1], z_m]
+    return pose
+
+
+def park(hands: Hands, park_rad: np.ndarray, what: str) -> Iterator[None]:
+    yield from follow_handle(hands.motion.move_joints(np.asarray(park_rad, dtype=float)), what)
+
+
+def pick_and_drop(
+    hands: Hands,
+    grasp: np.ndarray,
+    release: np.ndarray,
+    force_n: float = 3.0,
+    width_m: float = 0.03,
+    what: str = "pick_and_drop",
+) -> Iterator[None]:
+    """§5.3 with the TCP poses ``grasp`` and ``release`` (z at the grasp height): above,
+    down, close, up, over, down, open, up.
+
+    Raises:
+        SkillFailure: the fingers closed on nothing (after opening and rising again: a void
+            grasp leaves the arm clear), a planned path collides, or a contact stopped it.
+    """
+    from wiring_bt.motion.kinematics import Unreachable
+
+    motion = hands.motion
+    above, over = grasp.copy(), release.copy()
+    above[2, 3] += LIFT_M
+    over[2, 3] += LIFT_M
+    try:
+        hands.backend.command_gripper(width_m, 20.0)
+        yield from follow_handle(motion.move_to_pose(above), what)
+        with motion.close_to("table", TABLE_MARGIN_M):
+            yield from follow_handle(motion.move_linear(grasp, speed_m_s=0.05), what)
+            hands.backend.command_gripper(0.0, force_n)
+            yield from fingers_stopped(hands.backend, hands.now_s)
+            width = hands.backend.gripper_state().width_m
+            if width < CLOSED_ON_NOTHING_M:
+                hands.backend.command_gripper(width_m, 20.0)
+                yield from fingers_stopped(hands.backend, hands.now_s)
+                yield from follow_handle(motion.move_linear(above, speed_m_s=0.1), what)
+                raise SkillFailure(f"nothing grasped: the gripper closed on nothing (width {1000 * width:.1f} mm)")
+            yield from follow_handle(motion.move_linear(above, speed_m_s=0.1), what)
+        yield from follow_handle(motion.move_to_pose(over, speed=0.5), what)
+        with motion.close_to("table", TABLE_MARGIN_M):
+            yield from follow_handle(motion.move_linear(release, speed_m_s=0.05), what)
+            hands.backend.command_gripper(width_m, 20.0)
+            yield from fingers_stopped(hands.backend, hands.now_s)
+            yield from follow_handle(motion.move_linear(over, speed_m_s=0.1), what)
+    except Unreachable as exc:
+        raise SkillFailure(f"cannot reach the rope there: {exc.reason}") from None
+
+
+def poses_for(
+    action: Action, camera: TableCamera, z_grasp: float = GRASP_Z_M, z_drop: float = DROP_Z_M
+) -> tuple[np.ndarray, np.ndarray]:
+    """The grasp and release TCP poses of an action. The gripper turns by the angle between
+    the rope's directions at the two points; of the two yaws that grasp the rope (the
+    fingers are symmetric), the one nearer the parked wrist's is taken, so the wrist turns
+    least."""
+    g, r = camera.to_table(np.array([action.grasp_px, action.release_px]))
+    g_dir = camera.to_table(np.array([action.grasp_px + action.grasp_dir_px]))[0] - g
+    r_dir = camera.to_table(np.array([action.release_px + action.release_dir_px]))[0] - r
+    grasp = tcp_over(g, g_dir, z_grasp)
+    release = tcp_over(r, r_dir, z_drop)
+    # Choose the sign that keeps the mean yaw nearest +x (the parked TCP's x): joint 7's travel.
+    if grasp[0, 0] + release[0, 0] < 0:
+        grasp = tcp_over(g, -g_dir, z_grasp)
+        release = tcp_over(r, -r_dir, z_drop)
+    return grasp, release
+
+
+# -- the skills ----------------------------------------------------------------------------
+@dataclass
+class Reshaping:
+    """A reshaping in progress: the target, the overlap after each step, void grasps."""
+
+    target: Target
+    overlaps: list[float] = field(default_factory=list)
+    void: int = 0
+    steps: int = 0
+    untangles: int = 0
+    refused: set[tuple[int, int]] = field(default_factory=set)
+
+
+class ReshapeRope(MotionSkill):
+    """Reshape the rope into a target shape by pick-and-drop (thesis ch. 5)."""
+
+    NAME = "reshape_rope"
+    PARAMS = (
+        Param("target", "str", DEFAULT_TARGET, "a shape (arc120, u, s, ...; NAME@HEADING), key-points file, image"),
+        Param("policy", "str", "dqn", "who picks the grasp cell", choices=("dqn", "expert", "random")),
+        Param("goal_overlap", "float", 0.9, "stop when q(s) reaches this", minimum=0.0, maximum=1.0),
+        Param("max_steps", "int", 18, "pick-and-drops at most", minimum=1),
+        Param("force_n", "float", 3.0, "grip force", minimum=0.5, maximum=20.0),
+        Param("park_rad", "list", list(PARK_RAD), "joints that keep the arm out of the top camera's view"),
+        Param("camera", "str", "top", "the camera over the table"),
+        Param("weights", "str", "", "DQN weights (default: the shipped ones)"),
+        Param("segmenter", "str", "", "rope segmenter weights (default: the shipped ones)"),
+    )  # fmt: skip
+
+    def load(self) -> None:
+        from .learning.reshape_dqn import load_dqn
+        from .learning.rope_segmenter import load_segmenter
+
+        if "target" not in self._dynamic:
+            check_target(str(self.params.get("target", DEFAULT_TARGET)))
+        load_segmenter(self.params.get("segmenter") or None)
+        if self.params.get("policy", "dqn") == "dqn":
+            load_dqn(self.params.get("weights") or None)
+
+    def run(
+        self,
+        target: str,
+        policy: str,
+        goal_overlap: float,
+        max_steps: int,
+        force_n: float,
+        park_rad: list[float],
+        camera: str,
+        weights: str,
+        segmenter: str,
+    ) -> Iterator[None]:
+        from .learning.reshape_dqn import best_cell, load_dqn
+        from .learning.rope_segmenter import load_segmenter, rope_mask
+
+        model = load_segmenter(segmenter or None)
+        dqn = load_dqn(weights or None) if policy == "dqn" else None
+        rng = np.random.default_rng([self.context.seed, 0x209E])
+        hands = Hands(self.backend, self.motion, lambda: self.clock.now_s)
+
+        def segment(image: np.ndarray) -> np.ndarray:
+            return rope_mask(model, image)
+
+        progress: Reshaping | None = None
+        try:
+            for step in range(max_steps + 1):
+                yield from park(hands, np.asarray(park_rad), self.NAME)
+                yield from self.sleep(0.2)
+                frame = self.backend.capture(camera)
+                if frame.is_black:
+                    raise SkillFailure(f"the {camera} camera returned a black frame")
+                geometry = TableCamera(frame.K, frame.T_world_cam, frame.image_rgb.shape[:2])
+                if progress is None:
+                    progress = Reshaping(resolve_target(target, geometry, segment))
+                try:
+                    view = observe(segment(frame.image_rgb))
+                except NoRope as exc:
+                    raise SkillFailure(f"the {camera} camera sees no rope ({exc})") from None
+                s = state(view.grid, progress.target.grid)
+                q = overlap(s)
+                progress.overlaps.append(round(q, 4))
+                self.context.events.emit(
+                    "reshape.step", node_path=self.node_path, step=step, overlap=round(q, 3), loops=view.loops
+                )
+                if q >= goal_overlap:
+                    return
+                if step == max_steps:
+                    crossed = f"; the rope crosses itself ({view.loops} loop)" if view.loops else ""
+                    raise SkillFailure(
+                        f"overlap {q:.2f} after {max_steps} pick-and-drops, short of {goal_overlap:g}{crossed}"
+                    )
+                if view.loops:  # crossed over itself: first pull an end out of the loop
+                    action = untangle_action(view, geometry, end=progress.untangles % 2)
+                    progress.untangles += 1
+                    self.context.events.emit(
+                        "reshape.untangle", node_path=self.node_path, step=step, end=int(action.k), loops=view.loops
+                    )
+                else:
+                    choosable = s.copy()  # a cell whose action was refused waits for a success
+                    for refused in progress.refused:
+                        choosable[refused] = min(int(choosable[refused]), 1)
+                    if not (choosable >= 2).any():
+                        raise SkillFailure(f"no part of the rope can be grasped (refused: {sorted(progress.refused)})")
+                    if policy == "dqn":
+                        cell = best_cell(dqn, choosable)
+                    elif policy == "expert":
+                        cell = expert_cell(choosable, view, progress.target, view.mask.shape)
+                    else:
+                        cell = random_cell(choosable, rng)
+                    action = plan_action(cell, view, progress.target)
+                grasp, release = poses_for(action, geometry)
+                progress.steps += 1
+                try:
+                    yield from pick_and_drop(hands, grasp, release, force_n, what=self.NAME)
+                    progress.void = 0
+                    progress.refused.clear()
+                except SkillFailure as exc:
+                    # A void grasp or a refused path: the step is lost, the next one chooses
+                    # again (a refused cell is left out until an action succeeds).
+                    progress.void += 1
+                    if not str(exc).startswith("nothing grasped"):
+                        progress.refused.add(action.cell)
+                        self.motion.stop()
+                    self.context.events.emit("reshape.void", node_path=self.node_path, step=step, reason=str(exc))
+                    if progress.void >= VOID_LIMIT:
+                        raise SkillFailure(f"{exc} ({VOID_LIMIT} steps in a row did nothing)") from None
+        finally:
+            if progress is not None:
+                self.context.events.emit(
+                    "reshape.result",
+                    node_path=self.node_path,
+                    summary={
+                        "reshape": {
+                            "overlap": progress.overlaps[-1] if progress.overlaps else None,
+                            "steps": progress.steps,
+                            "target": progress.target.name,
+                            "overlaps": progress.overlaps,
+                            "policy": policy,
+                            "void_grasps": progress.void,
+                            "untangle_steps": progress.untangles,
+                        }
+                    },
+                )
+
+
+SKILLS = (ReshapeRope,)

@@ -1,0 +1,338 @@
+"""The reshape rope (thesis ch. 5): its physics, the drawn start, and the shape
+representations of §5.5.2 (key-points path, 16×10 grid, state, overlap)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import cv2
+import numpy as np
+import pybullet as p
+import pytest
+
+from sim.backend import PyBulletBackend
+from skills.perception.rope import (
+    NoRope,
+    cell_centre,
+    cell_of,
+    key_points,
+    overlap,
+    release_index,
+    spatial_grid,
+    state,
+)
+from wiring_bt.backend import BackendConfig
+from wiring_bt.faults import FaultPlan, parse_fault
+
+PARK = np.array([0.0, -1.2, 0.0, -2.9, 0.0, 1.9, 0.785])
+
+
+def _reshape(seed: int = 0, faults: tuple[str, ...] = (), **options: object) -> PyBulletBackend:
+    backend = PyBulletBackend(BackendConfig(kind="pybullet", scene="reshape", seed=seed, options=dict(options)))
+    backend.start(FaultPlan([parse_fault(f) for f in faults]))
+    backend.reset_arm(PARK)
+    return backend
+
+
+def _run(backend: PyBulletBackend, seconds: float) -> None:
+    for _ in range(round(seconds / 0.01)):
+        backend.step(0.01)
+
+
+def _keep_awake(backend: PyBulletBackend) -> None:
+    """The rope sleeps while the arm is far and it is still (the backend's economy, tested
+    below): a test of its physics keeps it awake, so that friction, not sleep, holds it."""
+    backend._set_asleep("rope", False)
+    backend._next_wake_check = math.inf
+
+
+def test_a_rope_keeps_a_dropped_shape_and_drags_its_neighbours_when_lifted() -> None:
+    backend = _reshape(seed=3)
+    try:
+        _keep_awake(backend)
+        rope = backend.scene.rope
+        _run(backend, 0.5)
+        rest = rope.centreline()
+        _run(backend, 3.0)
+        assert np.linalg.norm(rope.centreline() - rest, axis=1).max() < 0.001  # its start shape stays put
+        # Lift node 10 by 5 cm (a point-to-point constraint, 5 N at most), carry it 10 cm, lower, let go.
+        link = rope.capsule_links[10]
+        start = np.array(p.getLinkState(rope.body, link, physicsClientId=backend.client)[0])
+        grip = p.createConstraint(
+            rope.body, link, -1, -1, p.JOINT_POINT2POINT, [0, 0, 0], [0, 0, 0], start.tolist(),
+            physicsClientId=backend.client,
+        )  # fmt: skip
+        path = [start + np.array([0, 0, 0.05 * t]) for t in np.linspace(0, 1, 100)]
+        path += [start + np.array([0.1 * t, 0, 0.05]) for t in np.linspace(0, 1, 100)]
+        path += [start + np.array([0.1, 0, 0.05 * (1 - t)]) for t in np.linspace(0, 1, 100)]
+        lifted = None
+        for k, target in enumerate(path):
+            p.changeConstraint(grip, target.tolist(), maxForce=5, physicsClientId=backend.client)
+            backend.step(0.01)
+            if k == 99:
+                lifted = rope.centreline()
+        assert lifted is not None
+        z = lifted[:, 2]
+        node = 11  # centreline: the root, then each capsule's start
+        assert z[node] > 0.045
+        assert z[node - 1] > 0.02 and z[node + 1] > 0.02  # the neighbours come up with it ...
+        assert z[0] < 0.004 and z[-1] < 0.004  # ... the ends stay on the table (a rope, not a rod)
+        dragged = np.linalg.norm(lifted[[0, -1], :2] - rest[[0, -1], :2], axis=1)
+        assert dragged.max() > 0.005  # and are pulled in along it
+        p.removeConstraint(grip, physicsClientId=backend.client)
+        _run(backend, 0.5)
+        dropped = rope.centreline()
+        assert rope.max_speed_m_s() < 0.05  # no explosion
+        assert dropped[:, 2].min() > rope.spec.radius_m - 0.0005  # no tunnelling into the table
+        assert np.linalg.norm(dropped[node, :2] - (start[:2] + np.array([0.1, 0.0]))) < 0.02
+        _run(backend, 3.0)
+        assert np.linalg.norm(rope.centreline() - dropped, axis=1).max() < 0.001  # the dropped shape stays
+    finally:
+        backend.close()
+
+
+def test_a_tangled_rope_lies_on_itself_and_stays_so() -> None:
+    backend = _reshape(seed=1, faults=("rope_tangle",))
+    try:
+        _keep_awake(backend)
+        rope = backend.scene.rope
+        _run(backend, 1.0)
+        before = rope.centreline()
+        assert before[:, 2].max() > 1.5 * rope.spec.diameter_m  # one part lies across another
+        _run(backend, 2.0)
+        assert np.linalg.norm(rope.centreline() - before, axis=1).max() < 0.002
+    finally:
+        backend.close()
+
+
+def test_the_rope_sleeps_while_the_arm_is_away_and_wakes_as_it_comes() -> None:
+    from sim.harness import World
+
+    world = World(seed=3, scene="reshape")
+    try:
+        world.teleport(PARK)
+        world.wait(1.5)
+        assert "rope" not in world.backend._awake
+        rope = world.backend.scene.rope
+        point = rope.centreline()[10]
+        target = world.tcp()
+        target[:3, 3] = [point[0], point[1], 0.06]
+        world.move_to(target)
+        world.wait(0.1)
+        assert "rope" in world.backend._awake
+    finally:
+        world.close()
+
+
+def test_the_seed_draws_the_rope_s_start_inside_the_top_camera_s_view() -> None:
+    shapes = []
+    for seed in (0, 1):
+        backend = _reshape(seed=seed)
+        try:
+            frame = backend.capture("top", with_segmentation=True)
+            from sim.camera import decode_segmentation
+
+            objects, _ = decode_segmentation(frame.segmentation)
+            rope = backend.scene.rope
+            shapes.append(rope.centreline())
+            border = np.concatenate(
+                [objects[:2].ravel(), objects[-2:].ravel(), objects[:, :2].ravel(), objects[:, -2:].ravel()]
+            )
+            assert np.count_nonzero(objects == rope.body) > 500
+            assert not np.any(border == rope.body)  # all of it in the view
+        finally:
+            backend.close()
+    assert np.linalg.norm(shapes[0] - shapes[1], axis=1).max() > 0.02
+    nominal = _reshape(seed=0, randomize=False)
+    try:
+        points = nominal.scene.rope.centreline()
+        assert np.ptp(points[:, 0]) < 0.002  # the tutorial cell: a straight rope along y
+    finally:
+        nominal.close()
+
+
+# the shape representations ---------------------------------------------------------------
+def _drawn(points: list[tuple[int, int]], shape: tuple[int, int] = (360, 480), width: int = 3) -> np.ndarray:
+    mask = np.zeros(shape, np.uint8)
+    cv2.polylines(mask, [np.array(points, np.int32)], False, 1, width)
+    return mask.astype(bool)
+
+
+def test_the_grid_marks_the_cells_a_rope_crosses() -> None:
+    mask = _drawn([(10, 100), (470, 100)])  # a horizontal rope through row 100 of 360
+    grid = spatial_grid(mask)
+    assert grid.shape == (10, 16)
+    assert grid[2].all() and grid.sum() == 16  # row 100 // 36 = 2, every column
+    assert spatial_grid(np.zeros((360, 480), bool)).sum() == 0
+
+
+def test_state_and_overlap_follow_eq_5_1_and_5_2() -> None:
+    current = np.zeros((10, 16), np.uint8)
+    target = np.zeros((10, 16), np.uint8)
+    current[2, :8] = 1
+    target[2, 4:12] = 1
+    s = state(current, target)
+    assert set(np.unique(s)) == {0, 1, 2, 3}
+    assert (s[2, :4] == 2).all() and (s[2, 4:8] == 3).all() and (s[2, 8:12] == 1).all()
+    assert overlap(s) == pytest.approx(4 / 12)
+    assert overlap(state(target, target)) == 1.0
+    assert overlap(state(current, np.zeros_like(current))) == 0.0
+
+
+def test_key_points_walk_from_one_end_to_the_other_in_order() -> None:
+    points = [(40, 300), (120, 200), (240, 180), (360, 60), (440, 80)]
+    path = key_points(_drawn(points), count=30)
+    ends = path.points_px[[0, -1]]
+    truth = np.array([points[0], points[-1]], float)
+    if np.linalg.norm(ends[0] - truth[0]) > np.linalg.norm(ends[0] - truth[1]):
+        ends = ends[::-1]
+    assert np.linalg.norm(ends - truth, axis=1).max() < 8  # the walk ends at the rope's ends
+    steps = np.linalg.norm(np.diff(path.points_px, axis=0), axis=1)
+    assert steps.max() < 1.5 * steps.mean()  # equally spaced, never jumping across
+    polyline = sum(np.linalg.norm(np.subtract(b, a)) for a, b in itertools.pairwise(points))
+    assert path.length_px == pytest.approx(polyline, rel=0.1)
+    # A stray blob elsewhere is not the rope.
+    noisy = _drawn(points)
+    noisy[10:20, 10:20] = True
+    assert np.linalg.norm(key_points(noisy, count=30).points_px - path.points_px, axis=1).max() < 3
+    with pytest.raises(NoRope):
+        key_points(np.zeros((360, 480), bool))
+
+
+def test_the_release_point_projects_along_the_path_with_matched_ends() -> None:
+    assert release_index(0, 32, 32) == 0
+    assert release_index(31, 32, 32) == 31
+    assert release_index(10, 20, 40) == 20
+    assert release_index(19, 20, 40) == 38  # ⌊19·40/20 + ½⌋
+    current = key_points(_drawn([(40, 300), (440, 300)]), count=20)
+    target = key_points(_drawn([(40, 100), (440, 100)]), count=20)
+    matched = target.matched_to(current)
+    assert np.linalg.norm(matched.points_px[0] - current.points_px[0]) < np.linalg.norm(
+        matched.points_px[-1] - current.points_px[0]
+    )
+    assert cell_of(cell_centre((3, 7), (360, 480)), (360, 480)) == (3, 7)
+
+
+# the segmenter ---------------------------------------------------------------------------
+def test_the_shipped_segmenter_finds_the_rope_on_a_table_it_never_saw() -> None:
+    # A world no training render came from (training: seeds 0-399), randomised as a run's
+    # is (texture, clutter, light): the mask from RGB alone against the simulator's, and
+    # the key-points walk ends at the rope's true ends.
+    from sim.camera import decode_segmentation
+    from skills.learning.rope_segmenter import iou, load_segmenter, rope_mask
+    from skills.perception.geometry import project
+
+    model = load_segmenter()
+    for seed in (90001, 90002):
+        backend = _reshape(seed=seed)
+        try:
+            _run(backend, 0.3)
+            frame = backend.capture("top", with_segmentation=True)
+            objects, _ = decode_segmentation(frame.segmentation)
+            truth = objects == backend.scene.rope.body
+            predicted = rope_mask(model, frame.image_rgb)
+            assert iou(predicted, truth) > 0.6, seed
+            ends, _ = project(frame.K, frame.T_world_cam, backend.scene.rope.centreline()[[0, -1]])
+            walk = key_points(predicted).points_px[[0, -1]]
+            if np.linalg.norm(walk[0] - ends[0]) > np.linalg.norm(walk[0] - ends[1]):
+                walk = walk[::-1]
+            assert np.linalg.norm(walk - ends, axis=1).max() < 15, (walk, ends)  # px, 1.6 mm each
+        finally:
+            backend.close()
+
+
+def test_the_training_command_reproduces_its_weights(tmp_path, monkeypatch) -> None:
+    import torch
+
+    from sim.training.train_rope import train_rope_segmenter
+
+    monkeypatch.setenv("WIRING_BT_CACHE", str(tmp_path / "cache"))
+    first = train_rope_segmenter(renders=4, steps=3, out=str(tmp_path / "a.pt"), workers=1)
+    second = train_rope_segmenter(renders=4, steps=3, out=str(tmp_path / "b.pt"), workers=1)
+    assert first["renders_from"] == "collected" and second["renders_from"].startswith("cache")
+    a, b = torch.load(tmp_path / "a.pt"), torch.load(tmp_path / "b.pt")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+# reshaping: targets, planning, errors ------------------------------------------------------
+def _camera():
+    from sim.camera import CameraSpec, intrinsics, look_at
+    from skills.reshape import TableCamera
+
+    spec = CameraSpec("top", 480, 360, 55.0)
+    return TableCamera(intrinsics(spec), look_at([0.45, 0.0, 0.55], [0.45, 0.0, 0.0], [1.0, 0.0, 0.0]), (360, 480))
+
+
+def test_pixels_and_table_points_map_both_ways() -> None:
+    camera = _camera()
+    xy = np.array([[0.45, 0.0], [0.3, -0.2], [0.6, 0.25]])
+    assert np.allclose(camera.to_table(camera.to_pixels(xy)), xy, atol=1e-9)
+    assert camera.width_px(0.005) == pytest.approx(3.1, abs=0.3)  # the rope is ~3 px wide
+
+
+def test_every_target_shape_is_the_rope_s_length_and_lies_in_the_view() -> None:
+    from skills.reshape import target_from_points
+    from skills.reshape_shapes import ROPE_LENGTH_M, TARGET_SHAPES, shape_points
+
+    camera = _camera()
+    assert len(TARGET_SHAPES) == 30
+    for name, heading in TARGET_SHAPES:
+        points = shape_points(name, heading_deg=heading)
+        assert np.linalg.norm(np.diff(points, axis=0), axis=1).sum() == pytest.approx(ROPE_LENGTH_M, rel=0.01)
+        target = target_from_points(name, points, camera)
+        assert 6 <= target.grid.sum() <= 40, (name, heading)
+        pixels = target.path.points_px
+        assert (pixels >= 0).all() and (pixels[:, 0] < 480).all() and (pixels[:, 1] < 360).all()
+
+
+def test_a_key_points_file_or_a_bad_target_is_checked_before_anything_moves(tmp_path) -> None:
+    from skills.reshape import check_target, resolve_target
+    from wiring_bt.errors import UserError
+
+    good = tmp_path / "line.yaml"
+    good.write_text("points: [[0.35, -0.2], [0.45, 0.0], [0.55, 0.2]]\n")
+    check_target(str(good))
+    target = resolve_target(str(good), _camera(), segment=None)
+    assert target.grid.sum() >= 6
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("points: [1, 2]\n")
+    for wrong, message in [
+        ("spiral", "unknown target shape 'spiral'"),
+        ("u@east", "expected NAME or NAME@HEADING_DEG"),
+        (str(bad), "expected points"),
+        (str(tmp_path / "none.yaml"), "no such file"),
+        (str(tmp_path / "none.png"), "cannot be read"),
+    ]:
+        with pytest.raises(UserError, match=message):
+            check_target(wrong)
+
+
+def test_the_action_grasps_on_the_path_and_drops_on_its_projection() -> None:
+    from skills.reshape import observe, plan_action, poses_for, target_from_points
+
+    camera = _camera()
+    current = observe(_drawn([(60, 300), (420, 300)]))  # a straight rope across the bottom
+    target = target_from_points("line", camera.to_table(np.array([[60.0, 100.0], [420.0, 100.0]])), camera)
+    cell = cell_of(current.path.points_px[8], (360, 480))
+    action = plan_action(cell, current, target)
+    assert cell_of(action.grasp_px, (360, 480)) == cell
+    assert action.release == release_index(action.k, 32, 32)
+    assert abs(action.release_px[0] - action.grasp_px[0]) < 20  # same place along the rope ...
+    assert action.release_px[1] == pytest.approx(100, abs=3)  # ... on the target's line
+    grasp, release = poses_for(action, camera)
+    assert np.allclose(grasp[:3, 2], [0, 0, -1]) and np.allclose(release[:3, 2], [0, 0, -1])
+    along = camera.to_table(np.array([[420.0, 300.0]]))[0] - camera.to_table(np.array([[60.0, 300.0]]))[0]
+    assert abs(grasp[:2, 0] @ along / np.linalg.norm(along)) > 0.99  # the fingers close across the rope
+
+
+def test_a_crossed_rope_shows_a_loop_and_the_untangling_pulls_an_end_out_of_it() -> None:
+    from skills.reshape import observe, untangle_action
+
+    loop = [(100, 300), (250, 280), (330, 200), (300, 120), (220, 110), (180, 180), (240, 260), (400, 320)]
+    view = observe(_drawn(loop, width=4))
+    assert view.loops == 1
+    assert observe(_drawn([(100, 300), (400, 300)])).loops == 0
+    action = untangle_action(view, _camera(), end=0)
+    hole = view.holes[0]
+    assert np.linalg.norm(action.release_px - hole) > np.linalg.norm(action.grasp_px - hole) + 50
