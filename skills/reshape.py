@@ -233,7 +233,12 @@ class Action:
 UNTANGLE_PULL_M = 0.15  # an end is pulled this far out of its loop: past where it crosses
 
 
-def untangle_action(view: RopeView, camera: TableCamera, end: int = 0) -> Action:
+WORKSPACE_M = (0.30, 0.62, -0.30, 0.30)  # x0, x1, y0, y1: the table the arm reaches straight down
+
+
+def untangle_action(
+    view: RopeView, camera: TableCamera, end: int = 0, workspace: tuple[float, ...] = WORKSPACE_M
+) -> Action:
     """Undo a crossing: grasp an end of the rope and pull it straight out, away from the
     loop it closes, by more than the length between the end and the crossing (a flat loop
     is no knot: the pulled strand slides off the other, over it or from under it)."""
@@ -244,8 +249,9 @@ def untangle_action(view: RopeView, camera: TableCamera, end: int = 0) -> Action
     out = tip - centre
     out /= max(float(np.linalg.norm(out)), 1e-9)
     reach_px = camera.width_px(UNTANGLE_PULL_M)
-    h, w = view.mask.shape
-    release = np.clip(tip + out * reach_px, [15, 15], [w - 15, h - 15])
+    x0, x1, y0, y1 = workspace
+    release_xy = np.clip(camera.to_table((tip + out * reach_px)[None])[0], [x0, y0], [x1, y1])
+    release = camera.to_pixels(release_xy[None])[0]
     along = view.path.tangent(k)
     return Action(cell_of(tip, view.mask.shape), k, k, tip, along, release, out)
 
@@ -297,6 +303,21 @@ def tcp_over(xy: np.ndarray, direction_xy: np.ndarray, z_m: float) -> np.ndarray
     return pose
 
 
+def _straight(motion: Any, target: np.ndarray, speed_m_s: float) -> Any:
+    """A straight line to ``target``; where the line would need a joint faster than its
+    limit (near a singularity), a joint move there instead (over 5 cm, nearly as straight).
+    A path that collides is refused either way."""
+    from wiring_bt.motion.collision import PathCollides
+    from wiring_bt.motion.kinematics import Unreachable
+
+    try:
+        return motion.move_linear(target, speed_m_s=speed_m_s)
+    except PathCollides:
+        raise
+    except Unreachable:
+        return motion.move_to_pose(target, speed=0.3)
+
+
 def park(hands: Hands, park_rad: np.ndarray, what: str) -> Iterator[None]:
     yield from follow_handle(hands.motion.move_joints(np.asarray(park_rad, dtype=float)), what)
 
@@ -322,28 +343,38 @@ def pick_and_drop(
     above, over = grasp.copy(), release.copy()
     above[2, 3] += LIFT_M
     over[2, 3] += LIFT_M
+    phase = "going over the grasp"
+
+    def move(handle: Any) -> Iterator[None]:
+        yield from follow_handle(handle, f"{what} ({phase})")
+
     try:
         hands.backend.command_gripper(width_m, 20.0)
-        yield from follow_handle(motion.move_to_pose(above), what)
+        yield from move(motion.move_to_pose(above))
         with motion.close_to("table", TABLE_MARGIN_M):
-            yield from follow_handle(motion.move_linear(grasp, speed_m_s=0.05), what)
+            phase = "descending to grasp"
+            yield from move(_straight(motion, grasp, 0.05))
             hands.backend.command_gripper(0.0, force_n)
             yield from fingers_stopped(hands.backend, hands.now_s)
             width = hands.backend.gripper_state().width_m
+            phase = "lifting"
             if width < CLOSED_ON_NOTHING_M:
                 hands.backend.command_gripper(width_m, 20.0)
                 yield from fingers_stopped(hands.backend, hands.now_s)
-                yield from follow_handle(motion.move_linear(above, speed_m_s=0.1), what)
+                yield from move(_straight(motion, above, 0.1))
                 raise SkillFailure(f"nothing grasped: the gripper closed on nothing (width {1000 * width:.1f} mm)")
-            yield from follow_handle(motion.move_linear(above, speed_m_s=0.1), what)
-        yield from follow_handle(motion.move_to_pose(over, speed=0.5), what)
+            yield from move(_straight(motion, above, 0.1))
+        phase = "carrying"
+        yield from move(motion.move_to_pose(over, speed=0.5))
         with motion.close_to("table", TABLE_MARGIN_M):
-            yield from follow_handle(motion.move_linear(release, speed_m_s=0.05), what)
+            phase = "descending to drop"
+            yield from move(_straight(motion, release, 0.05))
             hands.backend.command_gripper(width_m, 20.0)
             yield from fingers_stopped(hands.backend, hands.now_s)
-            yield from follow_handle(motion.move_linear(over, speed_m_s=0.1), what)
+            phase = "rising"
+            yield from move(_straight(motion, over, 0.1))
     except Unreachable as exc:
-        raise SkillFailure(f"cannot reach the rope there: {exc.reason}") from None
+        raise SkillFailure(f"cannot reach the rope there ({phase}): {exc.reason}") from None
 
 
 def poses_for(
@@ -390,6 +421,7 @@ class ReshapeRope(MotionSkill):
         Param("force_n", "float", 3.0, "grip force", minimum=0.5, maximum=20.0),
         Param("park_rad", "list", list(PARK_RAD), "joints that keep the arm out of the top camera's view"),
         Param("camera", "str", "top", "the camera over the table"),
+        Param("workspace", "list", list(WORKSPACE_M), "x0, x1, y0, y1 (m): the table the arm reaches straight down"),
         Param("weights", "str", "", "DQN weights (default: the shipped ones)"),
         Param("segmenter", "str", "", "rope segmenter weights (default: the shipped ones)"),
     )  # fmt: skip
@@ -413,6 +445,7 @@ class ReshapeRope(MotionSkill):
         force_n: float,
         park_rad: list[float],
         camera: str,
+        workspace: list[float],
         weights: str,
         segmenter: str,
     ) -> Iterator[None]:
@@ -456,7 +489,7 @@ class ReshapeRope(MotionSkill):
                         f"overlap {q:.2f} after {max_steps} pick-and-drops, short of {goal_overlap:g}{crossed}"
                     )
                 if view.loops:  # crossed over itself: first pull an end out of the loop
-                    action = untangle_action(view, geometry, end=progress.untangles % 2)
+                    action = untangle_action(view, geometry, progress.untangles % 2, tuple(workspace))
                     progress.untangles += 1
                     self.context.events.emit(
                         "reshape.untangle", node_path=self.node_path, step=step, end=int(action.k), loops=view.loops
