@@ -403,7 +403,8 @@ class Reshaping:
 
     target: Target
     overlaps: list[float] = field(default_factory=list)
-    void: int = 0
+    void: int = 0  # steps in a row that did nothing
+    lost: int = 0  # steps that did nothing, in all
     steps: int = 0
     untangles: int = 0
     refused: set[tuple[int, int]] = field(default_factory=set)
@@ -517,6 +518,7 @@ class ReshapeRope(MotionSkill):
                     # A void grasp or a refused path: the step is lost, the next one chooses
                     # again (a refused cell is left out until an action succeeds).
                     progress.void += 1
+                    progress.lost += 1
                     if not str(exc).startswith("nothing grasped"):
                         progress.refused.add(action.cell)
                         self.motion.stop()
@@ -535,11 +537,8 @@ class ReshapeRope(MotionSkill):
                             "target": progress.target.name,
                             "overlaps": progress.overlaps,
                             "policy": policy,
-                            "void_grasps": progress.void,
+                            "lost_steps": progress.lost,
                             "untangle_steps": progress.untangles,
                         }
                     },
                 )
-
-
-SKILLS = (ReshapeRope,)
