@@ -346,7 +346,12 @@ class Wire:
 
     def set_shape(self, angles: Sequence[float]) -> None:
         """Put the joints at ``angles`` (2 per node), the rest shape kept: how an elastic
-        rope is laid out in a shape its friction must then hold."""
+        rope is laid out in a shape its friction must then hold.
+
+        A teleport of the rope's own joints, used only while a scene is built, before any
+        physics step: the start shapes lie flat above the table (a tangled one lifts each
+        turn so its crossing starts resolved); tests/test_rope.py checks that no part of a
+        built rope starts inside the table or inside itself."""
         for joint, angle in zip(self.joint_indices, angles, strict=True):
             p.resetJointState(self.body, joint, float(angle), physicsClientId=self.client)
 

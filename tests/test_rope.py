@@ -92,6 +92,20 @@ def test_a_rope_keeps_a_dropped_shape_and_drags_its_neighbours_when_lifted() -> 
         backend.close()
 
 
+@pytest.mark.parametrize("faults", [(), ("rope_tangle",)])
+def test_a_built_rope_starts_inside_no_solid(faults: tuple[str, ...]) -> None:
+    # The start shape is laid out by resetting the rope's joints (Wire.set_shape): nothing
+    # of it may start inside the table or inside itself.
+    backend = PyBulletBackend(BackendConfig(kind="pybullet", scene="reshape", seed=1))
+    backend.start(FaultPlan([parse_fault(f) for f in faults]))
+    try:
+        rope = backend.scene.rope
+        contacts = p.getContactPoints(bodyA=rope.body, physicsClientId=backend.client)
+        assert all(c[8] > -0.0005 for c in contacts), min(c[8] for c in contacts)
+    finally:
+        backend.close()
+
+
 def test_a_tangled_rope_lies_on_itself_and_stays_so() -> None:
     backend = _reshape(seed=1, faults=("rope_tangle",))
     try:
