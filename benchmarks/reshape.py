@@ -6,7 +6,11 @@ renders of worlds no training render came from.
 
 Each episode runs the reshape cell with the real arm and the real perception (the same
 code as the ``reshape_rope`` skill: :class:`sim.training.reshape_env.ReshapeEnv`), up to 17
-pick-and-drops (the 18th would not count for "< 18").
+pick-and-drops (the 18th would not count for "< 18"); random grasps up to 11, for "< 12"
+(each of their steps costs as much as a policy's, and they rarely finish). Each drop is
+also judged as the skill judges it, from the masks before and after (``mask_unmoved``:
+the mask did not change where it should; ``mask_slipped``: the rope left the grasp point
+but did not arrive), beside the grasps the gripper's width called void.
 
     python benchmarks/reshape.py [--scenarios 30] [--workers 2] [--policies dqn,expert,random]
 
@@ -29,6 +33,7 @@ from tqdm import tqdm
 REPO = Path(__file__).resolve().parents[1]
 SEED_BASE = 7_000_000  # scenario i: the world of seed SEED_BASE + i (no training world is one)
 MAX_STEPS = 17
+RANDOM_STEPS = 11  # random grasps are measured for "< 12" only (the random_lt12)
 GOAL = 0.9
 
 
@@ -44,7 +49,7 @@ def episode(job: tuple[int, str]) -> dict:
 
     from sim.training.reshape_env import ReshapeEnv
     from skills.learning.reshape_dqn import best_cell, load_dqn
-    from skills.reshape import expert_cell, random_cell
+    from skills.reshape import drop_failure, expert_cell, plan_action, random_cell
 
     torch.set_num_threads(1)
     i, policy = job
@@ -53,10 +58,11 @@ def episode(job: tuple[int, str]) -> dict:
     env = ReshapeEnv(seed, target)
     dqn = load_dqn() if policy == "dqn" else None
     overlaps, voids, lost = [], 0, False
+    unmoved, slipped = 0, 0  # drops the masks before and after call void, or a slip
     try:
         observation = env.observe()
         overlaps.append(observation.q)
-        for _ in range(MAX_STEPS):
+        for _ in range(RANDOM_STEPS if policy == "random" else MAX_STEPS):
             if observation.q > GOAL:
                 break
             s = env.choosable(observation.s)
@@ -71,6 +77,12 @@ def episode(job: tuple[int, str]) -> dict:
             if after is None:
                 lost = True
                 break
+            if not void:  # the skill's check of a drop, on the same masks and action
+                reason = drop_failure(
+                    observation.view.mask, after.view.mask, plan_action(cell, observation.view, env.target)
+                )
+                unmoved += int(reason is not None and reason.startswith("nothing grasped"))
+                slipped += int(reason is not None and "slipped" in reason)
             observation = after
             overlaps.append(observation.q)
     finally:
@@ -84,6 +96,8 @@ def episode(job: tuple[int, str]) -> dict:
         "steps_to_goal": reached,
         "overlaps": [round(q, 3) for q in overlaps],
         "void_grasps": voids,
+        "mask_unmoved": unmoved,
+        "mask_slipped": slipped,
         "lost": lost,
         "robot_s": round(env.driver.time_s, 1),
     }
@@ -109,6 +123,7 @@ def main() -> None:
     parser.add_argument("--policies", default="dqn,expert,random")
     parser.add_argument("--renders", type=int, default=40, help="held-out renders for the mask IoU")
     parser.add_argument("--quick", action="store_true", help="6 scenarios, 10 renders")
+    parser.add_argument("--rows", default="", help="write every episode's row here (JSON lines)")
     args = parser.parse_args()
     if args.quick:
         args.scenarios, args.renders = 6, 10
@@ -116,6 +131,8 @@ def main() -> None:
     jobs = [(i, policy) for i in range(args.scenarios) for policy in policies]
     with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
         rows = list(tqdm(pool.imap(episode, jobs), total=len(jobs), desc="episodes"))
+    if args.rows:
+        Path(args.rows).write_text("".join(json.dumps(r) + "\n" for r in rows))
     iou = mask_iou(args.renders)
     figures: dict = {}
     print(f"{'policy':<8} {'<12':>6} {'<18':>6} {'median steps':>13} {'median final q':>15}")
@@ -123,15 +140,20 @@ def main() -> None:
         mine = [r for r in rows if r["policy"] == policy]
         steps = [r["steps_to_goal"] for r in mine]
         lt12 = sum(1 for s in steps if s is not None and s < 12) / len(mine)
-        lt18 = sum(1 for s in steps if s is not None and s < 18) / len(mine)
+        lt18 = sum(1 for s in steps if s is not None and s < 18) / len(mine) if policy != "random" else None
         reached = [s for s in steps if s is not None]
         median_steps = statistics.median(reached) if reached else None
         final = statistics.median(r["overlaps"][-1] for r in mine)
-        print(f"{policy:<8} {lt12:>6.3f} {lt18:>6.3f} {median_steps!s:>13} {final:>15.3f}")
+        print(
+            f"{policy:<8} {lt12:>6.3f} {'-' if lt18 is None else f'{lt18:.3f}':>6} {median_steps!s:>13} {final:>15.3f}"
+        )
         figures[f"{policy}_lt12"] = round(lt12, 3)
-        figures[f"{policy}_lt18"] = round(lt18, 3)
+        if lt18 is not None:
+            figures[f"{policy}_lt18"] = round(lt18, 3)
         figures[f"{policy}_median_steps"] = median_steps
         figures[f"{policy}_void_grasps"] = sum(r["void_grasps"] for r in mine)
+        figures[f"{policy}_mask_unmoved"] = sum(r["mask_unmoved"] for r in mine)
+        figures[f"{policy}_mask_slipped"] = sum(r["mask_slipped"] for r in mine)
     for r in rows:
         if r["steps_to_goal"] is None:
             print(f"  not reached: scenario {r['scenario']} ({r['target']}, seed {r['seed']}) {r['policy']}: "

@@ -183,20 +183,23 @@ def resolve_target(target: str, camera: TableCamera, segment: Any) -> Target:
 
 
 # -- deciding ------------------------------------------------------------------------------
-END_FIRST_PX = 12.0  # the expert puts the ends in place first while either is this far off
+END_FIRST_PX = 40.0  # the expert puts the ends in place first while either is this far off
 
 
 def expert_cell(s: np.ndarray, view: RopeView, target: Target, shape: tuple[int, int]) -> tuple[int, int]:
-    """The scripted expert (the demonstrator of §5.5.6): the two ends first, the worse
-    placed one, while either is more than END_FIRST_PX from its place on the target (§5.6:
-    the agent "learns to stretch the DLO in only 2 steps by simply adjusting the two
-    extremities"); then, of the key points where the rope lies off the target (s = 2), the
-    one farthest from its projection on the target. Only points in valid cells (the
-    rope's) are picked."""
+    """The scripted expert (the demonstrator of §5.5.6). While either end of the rope lies
+    more than END_FIRST_PX from its place on the target, the worse one (§5.6: the agent
+    "learns to stretch the DLO in only 2 steps by simply adjusting the two extremities").
+    Then the grid's mismatches: of the key points that lie in a cell of the rope only
+    (s = 2) or whose place on the target lies in a cell of the target only (s = 1), the one
+    farthest from its place — each such move fills or clears a cell that costs q. A key
+    point already in the right cells is moved only when no mismatch is left to chase.
+    Only points in valid cells (the rope's) are picked."""
     current = view.path.points_px
     goal = target.path.matched_to(view.path).points_px
     n, m = len(current), len(goal)
-    distances = np.array([np.linalg.norm(current[k] - goal[release_index(k, n, m)]) for k in range(n)])
+    places = [goal[release_index(k, n, m)] for k in range(n)]
+    distances = np.array([np.linalg.norm(current[k] - places[k]) for k in range(n)])
     valid = np.array([s[cell_of(point, shape)] >= 2 for point in current])
     if not valid.any():
         return random_cell(s, np.random.default_rng(0))
@@ -204,9 +207,8 @@ def expert_cell(s: np.ndarray, view: RopeView, target: Target, shape: tuple[int,
     if ends and max(distances[k] for k in ends) > END_FIRST_PX:
         k = max(ends, key=lambda i: distances[i])
     else:
-        # Where the rope lies outside the target (s = 2) first: those cells are the misses.
-        astray = np.array([s[cell_of(point, shape)] == 2 for point in current])
-        pool = astray if astray.any() else valid
+        astray = np.array([s[cell_of(current[k], shape)] == 2 or s[cell_of(places[k], shape)] == 1 for k in range(n)])
+        pool = astray & valid if (astray & valid).any() else valid
         k = int(np.argmax(np.where(pool, distances, -1.0)))
     return cell_of(current[k], shape)
 
@@ -377,6 +379,38 @@ def pick_and_drop(
         raise SkillFailure(f"cannot reach the rope there ({phase}): {exc.reason}") from None
 
 
+ARRIVED_PX = 15.0  # rope within this of the release point arrived there (~2.4 cm: spring-back)
+
+
+def _disc(shape: tuple[int, int], centre: np.ndarray, radius_px: float) -> np.ndarray:
+    v, u = np.ogrid[: shape[0], : shape[1]]
+    return (u - centre[0]) ** 2 + (v - centre[1]) ** 2 <= radius_px**2
+
+
+def drop_failure(before: np.ndarray, after: np.ndarray, action: Action, radius_px: float = ARRIVED_PX) -> str | None:
+    """What the rope masks before and after a pick-and-drop say went wrong, or None.
+
+    It went right when rope lies at the release point now (and either none lay there
+    before, or the rope left the grasp point: the mask changed there). Nothing was grasped
+    when the mask did not change at the grasp point and no rope came to the release point;
+    the rope slipped on the way when it left the grasp point but did not arrive. A move
+    shorter than twice the radius cannot be told from the masks and passes."""
+    if np.linalg.norm(action.release_px - action.grasp_px) <= 2 * radius_px:
+        return None
+    at_grasp = _disc(before.shape, action.grasp_px, radius_px)
+    at_release = _disc(before.shape, action.release_px, radius_px)
+    enough = 2 * radius_px  # pixels: a few rope widths' worth of rope
+    here_now, here_before = after[at_release].sum() > enough, before[at_release].sum() > enough
+    moved = np.logical_xor(before, after)[at_grasp].sum() >= 0.3 * max(int(before[at_grasp].sum()), 1)
+    if here_now and (moved or not here_before):
+        return None
+    u, v = action.release_px
+    if not moved:
+        return (f"nothing grasped: the mask did not change where it should (the rope still lies at the grasp "
+                f"point, none came to the release point ({u:.0f}, {v:.0f}) px)")  # fmt: skip
+    return f"the rope did not arrive at the release point ({u:.0f}, {v:.0f}) px: it slipped from the fingers"
+
+
 def poses_for(
     action: Action, camera: TableCamera, z_grasp: float = GRASP_Z_M, z_drop: float = DROP_Z_M
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -462,6 +496,7 @@ class ReshapeRope(MotionSkill):
             return rope_mask(model, image)
 
         progress: Reshaping | None = None
+        dropped: tuple[np.ndarray, Action] | None = None  # the mask before the last drop, and its action
         try:
             for step in range(max_steps + 1):
                 yield from park(hands, np.asarray(park_rad), self.NAME)
@@ -476,6 +511,17 @@ class ReshapeRope(MotionSkill):
                     view = observe(segment(frame.image_rgb))
                 except NoRope as exc:
                     raise SkillFailure(f"the {camera} camera sees no rope ({exc})") from None
+                if dropped is not None:  # the masks tell whether the last drop did what it meant
+                    reason = drop_failure(dropped[0], view.mask, dropped[1])
+                    dropped = None
+                    if reason is None:
+                        progress.void = 0
+                    else:
+                        progress.void += 1
+                        progress.lost += 1
+                        self.context.events.emit("reshape.void", node_path=self.node_path, step=step, reason=reason)
+                        if progress.void >= VOID_LIMIT:
+                            raise SkillFailure(f"{reason} ({VOID_LIMIT} steps in a row did nothing)")
                 s = state(view.grid, progress.target.grid)
                 q = overlap(s)
                 progress.overlaps.append(round(q, 4))
@@ -512,7 +558,7 @@ class ReshapeRope(MotionSkill):
                 progress.steps += 1
                 try:
                     yield from pick_and_drop(hands, grasp, release, force_n, what=self.NAME)
-                    progress.void = 0
+                    dropped = (view.mask, action)  # judged by the next frame's mask
                     progress.refused.clear()
                 except SkillFailure as exc:
                     # A void grasp or a refused path: the step is lost, the next one chooses

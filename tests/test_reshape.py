@@ -70,3 +70,17 @@ def test_rope_tangle_is_seen_as_a_loop_and_pulled_out_of_it(tree_file, tmp_path)
 def test_the_reshape_tree_is_valid_and_names_its_target() -> None:
     result = run_cli("validate", str(REPO / "trees" / "reshape.yaml"))
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+@pytest.mark.slow  # ~3 min a seed: the pick-and-drops until the goal
+@pytest.mark.parametrize("seed", [3, 5])
+def test_the_reshape_tree_reaches_the_goal_on_the_default_target(tmp_path, seed: int) -> None:
+    # trees/reshape.yaml as a user runs it: the shipped DQN picks the grasps, the top
+    # camera's RGB through the shipped segmenter is all it sees, the arm really moves the rope.
+    result = run_cli("run", str(REPO / "trees" / "reshape.yaml"), "--seed", str(seed), "--out", str(tmp_path / "run"), timeout=1500)  # fmt: skip
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert result.returncode == 0, summary.get("failures")
+    reshape = summary["reshape"]
+    assert reshape["policy"] == "dqn" and reshape["target"] == "arc120"
+    assert reshape["overlap"] >= 0.9 and reshape["overlaps"][0] < 0.9
+    assert reshape["steps"] <= 18 and len(reshape["overlaps"]) == reshape["steps"] + 1

@@ -351,3 +351,42 @@ def test_a_crossed_rope_shows_a_loop_and_the_untangling_pulls_an_end_out_of_it()
     hole = view.holes[0]
     # Pulled out, away from the loop (as far as the reachable workspace lets it go).
     assert np.linalg.norm(action.release_px - hole) > np.linalg.norm(action.grasp_px - hole) + 30
+
+
+def _line_target(points_px: list[tuple[float, float]]):
+    from skills.reshape import target_from_points
+
+    camera = _camera()
+    return target_from_points("drawn", camera.to_table(np.array(points_px, float)), camera)
+
+
+def test_the_expert_puts_a_far_end_first_then_chases_the_grid_s_mismatches() -> None:
+    from skills.reshape import END_FIRST_PX, expert_cell, observe
+
+    target = _line_target([(60, 100), (420, 100)])
+    # On the target but for a bump in the middle: the bump is what costs q.
+    bump = observe(_drawn([(60, 100), (180, 100), (240, 170), (300, 100), (420, 100)]))
+    s = state(bump.grid, target.grid)
+    cell = expert_cell(s, bump, target, (360, 480))
+    assert s[cell] == 2 and np.linalg.norm(cell_centre(cell, (360, 480)) - [240, 170]) < 40
+    # An end far from its place goes first (§5.6: stretch the rope by its ends).
+    bent = observe(_drawn([(60, 100), (330, 100), (400, 190)]))
+    far = min(bent.path.points_px[[1, -2]], key=lambda point: float(np.linalg.norm(point - [400, 190])))
+    assert np.linalg.norm(far - [420, 100]) > END_FIRST_PX
+    s = state(bent.grid, target.grid)
+    cell = expert_cell(s, bent, target, (360, 480))
+    assert s[cell] >= 2 and np.linalg.norm(cell_centre(cell, (360, 480)) - far) < 40
+
+
+def test_the_masks_after_a_drop_tell_a_move_from_a_void_grasp_and_a_slip() -> None:
+    from skills.reshape import Action, drop_failure
+
+    before = _drawn([(60, 300), (420, 300)])
+    action = Action((8, 8), 16, 16, np.array([240.0, 300.0]), np.array([1.0, 0.0]), np.array([240.0, 200.0]), np.array([1.0, 0.0]))  # fmt: skip
+    assert drop_failure(before, _drawn([(60, 300), (240, 200), (420, 300)]), action) is None  # carried there
+    unmoved = drop_failure(before, before.copy(), action)
+    assert unmoved is not None and unmoved.startswith("nothing grasped: the mask did not change where it should")
+    slipped = drop_failure(before, _drawn([(60, 300), (240, 255), (420, 300)]), action)
+    assert slipped is not None and "slipped from the fingers" in slipped
+    short = Action((8, 8), 16, 16, np.array([240.0, 300.0]), np.array([1.0, 0.0]), np.array([240.0, 290.0]), np.array([1.0, 0.0]))  # fmt: skip
+    assert drop_failure(before, before.copy(), short) is None  # too short a move to tell
