@@ -123,16 +123,37 @@ def main() -> None:
     parser.add_argument("--policies", default="dqn,expert,random")
     parser.add_argument("--renders", type=int, default=40, help="held-out renders for the mask IoU")
     parser.add_argument("--quick", action="store_true", help="6 scenarios, 10 renders")
-    parser.add_argument("--rows", default="", help="write every episode's row here (JSON lines)")
+    parser.add_argument("--rows", default="", help="write every episode's row here as it ends (JSON lines)")
+    parser.add_argument("--from-rows", default="", help="no episodes: the figures of a --rows file's whole policies")
     args = parser.parse_args()
     if args.quick:
         args.scenarios, args.renders = 6, 10
     policies = args.policies.split(",")
-    jobs = [(i, policy) for i in range(args.scenarios) for policy in policies]
-    with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
-        rows = list(tqdm(pool.imap(episode, jobs), total=len(jobs), desc="episodes"))
-    if args.rows:
-        Path(args.rows).write_text("".join(json.dumps(r) + "\n" for r in rows))
+    # The policies that can finish first, over every scenario; random grasps last, so that a
+    # run cut short (--from-rows) has the policies whole.
+    order = sorted(policies, key=lambda policy: policy == "random")
+    jobs = [
+        (i, policy)
+        for policy_group in (order[:-1], order[-1:])
+        for i in range(args.scenarios)
+        for policy in policy_group
+    ]
+    if args.from_rows:
+        rows = [json.loads(line) for line in Path(args.from_rows).read_text().splitlines() if line.strip()]
+        done = {(r["scenario"], r["policy"]) for r in rows}
+        policies = [p for p in policies if all((i, p) in done for i in range(args.scenarios))]
+        rows = [r for r in rows if r["policy"] in policies and r["scenario"] < args.scenarios]
+    else:
+        rows = []
+        out = Path(args.rows) if args.rows else None
+        if out:
+            out.write_text("")
+        with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
+            for row in tqdm(pool.imap(episode, jobs), total=len(jobs), desc="episodes"):
+                rows.append(row)
+                if out:
+                    with out.open("a") as stream:
+                        stream.write(json.dumps(row) + "\n")
     iou = mask_iou(args.renders)
     figures: dict = {}
     print(f"{'policy':<8} {'<12':>6} {'<18':>6} {'median steps':>13} {'median final q':>15}")
