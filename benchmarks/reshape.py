@@ -124,6 +124,7 @@ def main() -> None:
     parser.add_argument("--renders", type=int, default=40, help="held-out renders for the mask IoU")
     parser.add_argument("--quick", action="store_true", help="6 scenarios, 10 renders")
     parser.add_argument("--rows", default="", help="write every episode's row here as it ends (JSON lines)")
+    parser.add_argument("--resume", action="store_true", help="keep the --rows file's episodes, run the others")
     parser.add_argument("--from-rows", default="", help="no episodes: the figures of a --rows file's whole policies")
     args = parser.parse_args()
     if args.quick:
@@ -146,7 +147,11 @@ def main() -> None:
     else:
         rows = []
         out = Path(args.rows) if args.rows else None
-        if out:
+        if out and args.resume and out.exists():  # keep the episodes done, run the rest
+            rows = [json.loads(line) for line in out.read_text().splitlines() if line.strip()]
+            done = {(r["scenario"], r["policy"]) for r in rows}
+            jobs = [job for job in jobs if job not in done]
+        elif out:
             out.write_text("")
         with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
             for row in tqdm(pool.imap(episode, jobs), total=len(jobs), desc="episodes"):

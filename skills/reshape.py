@@ -184,6 +184,7 @@ def resolve_target(target: str, camera: TableCamera, segment: Any) -> Target:
 
 # -- deciding ------------------------------------------------------------------------------
 END_FIRST_PX = 40.0  # the expert puts the ends in place first while either is this far off
+END_POINTS = 3  # key points at each end that the expert counts as the end, not the body
 
 
 def expert_cell(s: np.ndarray, view: RopeView, target: Target, shape: tuple[int, int]) -> tuple[int, int]:
@@ -192,8 +193,9 @@ def expert_cell(s: np.ndarray, view: RopeView, target: Target, shape: tuple[int,
     "learns to stretch the DLO in only 2 steps by simply adjusting the two extremities").
     Then the grid's mismatches: of the key points that lie in a cell of the rope only
     (s = 2) or whose place on the target lies in a cell of the target only (s = 1), the one
-    farthest from its place — each such move fills or clears a cell that costs q. A key
-    point already in the right cells is moved only when no mismatch is left to chase.
+    farthest from its place — each such move fills or clears a cell that costs q — in the
+    rope's body first, at its ends when the body has none. A key point already in the right
+    cells is moved only when no mismatch is left to chase.
     Only points in valid cells (the rope's) are picked."""
     current = view.path.points_px
     goal = target.path.matched_to(view.path).points_px
@@ -207,8 +209,14 @@ def expert_cell(s: np.ndarray, view: RopeView, target: Target, shape: tuple[int,
     if ends and max(distances[k] for k in ends) > END_FIRST_PX:
         k = max(ends, key=lambda i: distances[i])
     else:
-        astray = np.array([s[cell_of(current[k], shape)] == 2 or s[cell_of(places[k], shape)] == 1 for k in range(n)])
-        pool = astray & valid if (astray & valid).any() else valid
+        astray = valid & np.array(
+            [s[cell_of(current[k], shape)] == 2 or s[cell_of(places[k], shape)] == 1 for k in range(n)]
+        )
+        # The body before the ends: a rope lying straighter than the target reaches past its
+        # end, and pulling the end back only slides the rope along itself.
+        body = np.zeros(n, dtype=bool)
+        body[END_POINTS : n - END_POINTS] = True
+        pool = next(p for p in (astray & body, astray, valid) if p.any())
         k = int(np.argmax(np.where(pool, distances, -1.0)))
     return cell_of(current[k], shape)
 
