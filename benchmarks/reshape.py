@@ -125,13 +125,15 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="6 scenarios, 10 renders")
     parser.add_argument("--rows", default="", help="write every episode's row here as it ends (JSON lines)")
     parser.add_argument("--resume", action="store_true", help="keep the --rows file's episodes, run the others")
-    parser.add_argument("--from-rows", default="", help="no episodes: the figures of a --rows file's whole policies")
+    parser.add_argument(
+        "--from-rows", default="", help="no episodes: the figures of a --rows file (each policy's scenarios)"
+    )
     args = parser.parse_args()
     if args.quick:
         args.scenarios, args.renders = 6, 10
     policies = args.policies.split(",")
     # The policies that can finish first, over every scenario; random grasps last, so that a
-    # run cut short (--from-rows) has the policies whole.
+    # run cut short (--from-rows) has the others whole.
     order = sorted(policies, key=lambda policy: policy == "random")
     jobs = [
         (i, policy)
@@ -141,9 +143,9 @@ def main() -> None:
     ]
     if args.from_rows:
         rows = [json.loads(line) for line in Path(args.from_rows).read_text().splitlines() if line.strip()]
-        done = {(r["scenario"], r["policy"]) for r in rows}
-        policies = [p for p in policies if all((i, p) in done for i in range(args.scenarios))]
-        rows = [r for r in rows if r["policy"] in policies and r["scenario"] < args.scenarios]
+        # A run cut short: each policy over the scenarios it finished (``*_scenarios``).
+        rows = [r for r in rows if r["scenario"] < args.scenarios]
+        policies = [p for p in policies if any(r["policy"] == p for r in rows)]
     else:
         rows = []
         out = Path(args.rows) if args.rows else None
@@ -177,6 +179,7 @@ def main() -> None:
         if lt18 is not None:
             figures[f"{policy}_lt18"] = round(lt18, 3)
         figures[f"{policy}_median_steps"] = median_steps
+        figures[f"{policy}_scenarios"] = len(mine)
         figures[f"{policy}_void_grasps"] = sum(r["void_grasps"] for r in mine)
         figures[f"{policy}_mask_unmoved"] = sum(r["mask_unmoved"] for r in mine)
         figures[f"{policy}_mask_slipped"] = sum(r["mask_slipped"] for r in mine)
