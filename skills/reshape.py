@@ -10,7 +10,8 @@ release point its projection s = ⌊k·m/n + ½⌋ on the target's path with the
 (§5.5.3), and the gripper's yaw follows a line fitted to the rope in the cell, turned with
 the path so that the rope is not twisted on the way. Pick-and-drop as §5.3: 5 cm above,
 down, close, up, over, down, open, up — each motion planned and checked by the motion layer
-(the fingers may come within 0.5 mm of the table, never touch it).
+(the fingers may come within 0.5 mm of the table, never touch it) — and the next frame's
+mask judges the drop (:func:`drop_failure`: nothing grasped, or the rope slipped on the way).
 
 The pixel-to-table map is the top camera's ray through the pixel met with the table's
 plane (z = 0, known as the thesis' z_*).
