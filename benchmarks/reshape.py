@@ -48,6 +48,7 @@ def episode(job: tuple[int, str]) -> dict:
     import torch
 
     from sim.training.reshape_env import ReshapeEnv
+    from skills.base import SkillFailure
     from skills.learning.reshape_dqn import best_cell, load_dqn
     from skills.reshape import drop_failure, expert_cell, plan_action, random_cell
 
@@ -59,6 +60,7 @@ def episode(job: tuple[int, str]) -> dict:
     dqn = load_dqn() if policy == "dqn" else None
     overlaps, voids, lost = [], 0, False
     unmoved, slipped = 0, 0  # drops the masks before and after call void, or a slip
+    failure = None
     try:
         observation = env.observe()
         overlaps.append(observation.q)
@@ -72,7 +74,11 @@ def episode(job: tuple[int, str]) -> dict:
                 cell = expert_cell(s, observation.view, env.target, observation.view.mask.shape)
             else:
                 cell = random_cell(s, rng)
-            after, _, void = env.step(observation, cell)
+            try:
+                after, _, void = env.step(observation, cell)
+            except SkillFailure as exc:  # the arm could not even park: the episode ends there
+                failure, lost = str(exc), True
+                break
             voids += int(void)
             if after is None:
                 lost = True
@@ -99,6 +105,7 @@ def episode(job: tuple[int, str]) -> dict:
         "mask_unmoved": unmoved,
         "mask_slipped": slipped,
         "lost": lost,
+        "failure": failure,
         "robot_s": round(env.driver.time_s, 1),
     }
 

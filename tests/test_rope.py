@@ -390,3 +390,38 @@ def test_the_masks_after_a_drop_tell_a_move_from_a_void_grasp_and_a_slip() -> No
     assert slipped is not None and "slipped from the fingers" in slipped
     short = Action((8, 8), 16, 16, np.array([240.0, 300.0]), np.array([1.0, 0.0]), np.array([240.0, 290.0]), np.array([1.0, 0.0]))  # fmt: skip
     assert drop_failure(before, before.copy(), short) is None  # too short a move to tell
+
+
+def test_parking_from_low_over_the_table_rises_first_when_the_joint_path_would_dip() -> None:
+    from skills.base import SkillFailure
+    from skills.reshape import PARK_VIA_Z_M, Hands, park
+    from wiring_bt.motion.collision import Collision, PathCollides
+
+    class Done:
+        done, failure, recovering, cancelled = True, None, False, False
+
+    class Motion:  # refuses the joint path to the park until the TCP is high
+        def __init__(self, refusals: int) -> None:
+            self.refusals, self.lines = refusals, []
+
+        def move_joints(self, q: np.ndarray) -> Done:
+            if self.refusals:
+                self.refusals -= 1
+                raise PathCollides(Collision("panda_leftfinger", "table", np.array([0.2, 0.0, -0.004]), 0.18))
+            return Done()
+
+        def frame_pose(self) -> np.ndarray:
+            pose = np.eye(4)
+            pose[:3, 3] = [0.3, 0.1, 0.06]
+            return pose
+
+        def move_linear(self, target: np.ndarray, speed_m_s: float) -> Done:
+            self.lines.append(target)
+            return Done()
+
+    motion = Motion(refusals=1)
+    list(park(Hands(None, motion, lambda: 0.0), PARK, "reshape_rope"))
+    assert len(motion.lines) == 1 and motion.lines[0][2, 3] == PARK_VIA_Z_M
+    assert motion.lines[0][:2, 3] == pytest.approx([0.3, 0.1])  # straight up
+    with pytest.raises(SkillFailure, match="cannot park the arm out of the camera's view: the planned path collides"):
+        list(park(Hands(None, Motion(refusals=2), lambda: 0.0), PARK, "reshape_rope"))
