@@ -51,6 +51,7 @@ def episode(job: tuple[int, str]) -> dict:
     from skills.base import SkillFailure
     from skills.learning.reshape_dqn import best_cell, load_dqn
     from skills.reshape import drop_failure, expert_cell, plan_action, random_cell
+    from wiring_bt.motion.kinematics import Unreachable
 
     torch.set_num_threads(1)
     i, policy = job
@@ -76,7 +77,7 @@ def episode(job: tuple[int, str]) -> dict:
                 cell = random_cell(s, rng)
             try:
                 after, _, void = env.step(observation, cell)
-            except SkillFailure as exc:  # the arm could not even park: the episode ends there
+            except (SkillFailure, Unreachable) as exc:  # the arm could not even park: the episode ends there
                 failure, lost = str(exc), True
                 break
             voids += int(void)

@@ -329,29 +329,30 @@ def _straight(motion: Any, target: np.ndarray, speed_m_s: float) -> Any:
         return motion.move_to_pose(target, speed=0.3)
 
 
-PARK_VIA_Z_M = 0.20  # the TCP rises this high before parking when the joint path dips
+PARK_VIA_M = (0.42, 0.15)  # x at least, z at least: the TCP's way point before parking
 
 
 def park(hands: Hands, park_rad: np.ndarray, what: str) -> Iterator[None]:
     """The arm out of the top camera's view. From low over the table's near side the joint
     path to the park can take the fingers through the table (the motion layer refuses it):
-    then the TCP first rises straight up to PARK_VIA_Z_M.
+    then the TCP first goes out over the table and up (x ≥ 0.42 m, z ≥ 0.15 m: straight up
+    from there is out of the arm's reach), and parks from there.
 
     Raises:
         SkillFailure: no collision-free way to the park from here.
     """
-    from wiring_bt.motion.collision import PathCollides
+    from wiring_bt.motion.kinematics import Unreachable
 
     goal = np.asarray(park_rad, dtype=float)
     try:
         try:
             handle = hands.motion.move_joints(goal)
-        except PathCollides:
-            above = hands.motion.frame_pose().copy()
-            above[2, 3] = max(above[2, 3], PARK_VIA_Z_M)
-            yield from follow_handle(_straight(hands.motion, above, 0.1), f"{what} (rising to park)")
+        except Unreachable:
+            via = hands.motion.frame_pose().copy()
+            via[0, 3], via[2, 3] = max(via[0, 3], PARK_VIA_M[0]), max(via[2, 3], PARK_VIA_M[1])
+            yield from follow_handle(hands.motion.move_to_pose(via, speed=0.3), f"{what} (on the way to park)")
             handle = hands.motion.move_joints(goal)
-    except PathCollides as exc:
+    except Unreachable as exc:
         raise SkillFailure(f"cannot park the arm out of the camera's view: {exc}") from None
     yield from follow_handle(handle, what)
 

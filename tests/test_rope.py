@@ -394,7 +394,7 @@ def test_the_masks_after_a_drop_tell_a_move_from_a_void_grasp_and_a_slip() -> No
 
 def test_parking_from_low_over_the_table_rises_first_when_the_joint_path_would_dip() -> None:
     from skills.base import SkillFailure
-    from skills.reshape import PARK_VIA_Z_M, Hands, park
+    from skills.reshape import PARK_VIA_M, Hands, park
     from wiring_bt.motion.collision import Collision, PathCollides
 
     class Done:
@@ -415,13 +415,13 @@ def test_parking_from_low_over_the_table_rises_first_when_the_joint_path_would_d
             pose[:3, 3] = [0.3, 0.1, 0.06]
             return pose
 
-        def move_linear(self, target: np.ndarray, speed_m_s: float) -> Done:
+        def move_to_pose(self, target: np.ndarray, speed: float) -> Done:
             self.lines.append(target)
             return Done()
 
     motion = Motion(refusals=1)
     list(park(Hands(None, motion, lambda: 0.0), PARK, "reshape_rope"))
-    assert len(motion.lines) == 1 and motion.lines[0][2, 3] == PARK_VIA_Z_M
-    assert motion.lines[0][:2, 3] == pytest.approx([0.3, 0.1])  # straight up
+    assert len(motion.lines) == 1  # out over the table and up, then parked
+    assert motion.lines[0][:3, 3] == pytest.approx([PARK_VIA_M[0], 0.1, PARK_VIA_M[1]])
     with pytest.raises(SkillFailure, match="cannot park the arm out of the camera's view: the planned path collides"):
         list(park(Hands(None, Motion(refusals=2), lambda: 0.0), PARK, "reshape_rope"))
