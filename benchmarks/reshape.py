@@ -142,13 +142,8 @@ def main() -> None:
     policies = args.policies.split(",")
     # The policies that can finish first, over every scenario; random grasps last, so that a
     # run cut short (--from-rows) has the others whole.
-    order = sorted(policies, key=lambda policy: policy == "random")
-    jobs = [
-        (i, policy)
-        for policy_group in (order[:-1], order[-1:])
-        for i in range(args.scenarios)
-        for policy in policy_group
-    ]
+    groups = ([p for p in policies if p != "random"], [p for p in policies if p == "random"])
+    jobs = [(i, policy) for group in groups for i in range(args.scenarios) for policy in group]
     if args.from_rows:
         rows = [json.loads(line) for line in Path(args.from_rows).read_text().splitlines() if line.strip()]
         # A run cut short: each policy over the scenarios it finished (``*_scenarios``).
