@@ -50,7 +50,7 @@ def episode(job: tuple[int, str]) -> dict:
     from sim.training.reshape_env import ReshapeEnv
     from skills.base import SkillFailure
     from skills.learning.reshape_dqn import best_cell, load_dqn
-    from skills.reshape import drop_failure, expert_cell, plan_action, random_cell
+    from skills.reshape import drop_failure, expert_cell, random_cell
     from wiring_bt.motion.kinematics import Unreachable
 
     torch.set_num_threads(1)
@@ -85,9 +85,7 @@ def episode(job: tuple[int, str]) -> dict:
                 lost = True
                 break
             if not void:  # the skill's check of a drop, on the same masks and action
-                reason = drop_failure(
-                    observation.view.mask, after.view.mask, plan_action(cell, observation.view, env.target)
-                )
+                reason = drop_failure(observation.view.mask, after.view.mask, env.last_action)
                 unmoved += int(reason is not None and reason.startswith("nothing grasped"))
                 slipped += int(reason is not None and "slipped" in reason)
             observation = after

@@ -392,7 +392,7 @@ def test_the_masks_after_a_drop_tell_a_move_from_a_void_grasp_and_a_slip() -> No
     assert drop_failure(before, before.copy(), short) is None  # too short a move to tell
 
 
-def test_parking_from_low_over_the_table_rises_first_when_the_joint_path_would_dip() -> None:
+def test_parking_from_low_over_the_table_goes_out_and_up_first_when_the_joint_path_would_dip() -> None:
     from skills.base import SkillFailure
     from skills.reshape import PARK_VIA_M, Hands, park
     from wiring_bt.motion.collision import Collision, PathCollides
@@ -400,7 +400,7 @@ def test_parking_from_low_over_the_table_rises_first_when_the_joint_path_would_d
     class Done:
         done, failure, recovering, cancelled = True, None, False, False
 
-    class Motion:  # refuses the joint path to the park until the TCP is high
+    class Motion:  # refuses the joint path to the park ``refusals`` times
         def __init__(self, refusals: int) -> None:
             self.refusals, self.lines = refusals, []
 

@@ -17,6 +17,7 @@ from skills.base import SkillFailure
 from skills.perception.rope import NoRope, overlap, state
 from skills.reshape import (
     PARK_RAD,
+    Action,
     Hands,
     RopeView,
     TableCamera,
@@ -72,6 +73,7 @@ class ReshapeEnv:
         self.set_target(target)
         self.steps = 0
         self.last_failure: str | None = None
+        self.last_action: Action | None = None  # the last step's pick-and-drop, None if void
         self.refused: set[tuple[int, int]] = set()
 
     def set_target(self, target: tuple[str, float]) -> None:
@@ -114,8 +116,10 @@ class ReshapeEnv:
         rope is lost from view), the reward (eq. 5.3) and whether the grasp was void."""
         void = observation.s[cell] < 2
         self.last_failure = None
+        self.last_action = None
         if not void:
             action = plan_action(cell, observation.view, self.target)
+            self.last_action = action
             grasp, release = poses_for(action, self.camera)
             try:
                 self._run(pick_and_drop(self.hands, grasp, release))
