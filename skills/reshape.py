@@ -42,6 +42,7 @@ from .perception.rope import (
     overlap,
     release_index,
     resample,
+    rope_only,
     spatial_grid,
     state,
 )
@@ -50,7 +51,8 @@ from .reshape_shapes import DEFAULT_TARGET, load_key_points, shape_points
 PARK_RAD = (0.0, -1.2, 0.0, -2.9, 0.0, 1.9, 0.785)  # the arm out of the top camera's view
 GRASP_Z_M = 0.010  # TCP over the table when grasping: the pads' lower edge 2 mm above it
 DROP_Z_M = 0.012
-LIFT_M = 0.05  # z' of §5.3
+LIFT_M = 0.05  # z' of §5.3, for a carry at least this long
+LOW_LIFT_M = 0.02  # the least lift: a shorter carry lifts as high as it is long
 TABLE_MARGIN_M = 0.0005  # how near the table the fingers' planned paths may come
 ROPE_WIDTH_M = 0.005
 KEY_POINTS = 32
@@ -114,8 +116,10 @@ def holes_in(mask: np.ndarray, min_area_px: float = 30.0) -> list[np.ndarray]:
 
 
 def observe(mask: np.ndarray) -> RopeView:
-    """The path, the grid and the loops of a rope mask (raises NoRope)."""
+    """The path, the grid and the loops of a rope mask, stray detections away from the
+    rope dropped (raises NoRope)."""
     closed = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).astype(bool)
+    closed = rope_only(closed)
     return RopeView(closed, key_points(closed, KEY_POINTS), spatial_grid(closed), holes_in(closed))
 
 
@@ -186,6 +190,7 @@ def resolve_target(target: str, camera: TableCamera, segment: Any) -> Target:
 # -- deciding ------------------------------------------------------------------------------
 END_FIRST_PX = 40.0  # the expert puts the ends in place first while either is this far off
 END_POINTS = 3  # key points at each end that the expert counts as the end, not the body
+END_OVER_BODY = 2.0  # an astray end this many times farther off than the body's worst goes first
 
 
 def expert_cell(s: np.ndarray, view: RopeView, target: Target, shape: tuple[int, int]) -> tuple[int, int]:
@@ -195,7 +200,8 @@ def expert_cell(s: np.ndarray, view: RopeView, target: Target, shape: tuple[int,
     Then the grid's mismatches: of the key points that lie in a cell of the rope only
     (s = 2) or whose place on the target lies in a cell of the target only (s = 1), the one
     farthest from its place — each such move fills or clears a cell that costs q — in the
-    rope's body first, at its ends when the body has none. A key point already in the right
+    rope's body first, at its ends when the body has none or when an end lies more than
+    END_OVER_BODY times as far off as the body's worst. A key point already in the right
     cells is moved only when no mismatch is left to chase.
     Only points in valid cells (the rope's) are picked."""
     current = view.path.points_px
@@ -219,7 +225,24 @@ def expert_cell(s: np.ndarray, view: RopeView, target: Target, shape: tuple[int,
         body[END_POINTS : n - END_POINTS] = True
         pool = next(p for p in (astray & body, astray, valid) if p.any())
         k = int(np.argmax(np.where(pool, distances, -1.0)))
+        # ... unless an end lies much farther off than anything in the body: then the body
+        # is near enough, and the end is what keeps q down.
+        end = int(np.argmax(np.where(astray & ~body, distances, -1.0)))
+        if astray[end] and not body[end] and distances[end] > END_OVER_BODY * distances[k]:
+            k = end
     return cell_of(current[k], shape)
+
+
+def refused_after(
+    refused: set[tuple[int, int]], cell: tuple[int, int], before: np.ndarray, after: np.ndarray
+) -> set[tuple[int, int]]:
+    """The cells a policy must not pick now: a cell whose pick-and-drop left the state as
+    it was (nothing grasped, a path refused, or a drop that changed no cell) is not picked
+    again until the state changes — a greedy policy facing the same state would pick it
+    again and again. A changed state frees every cell."""
+    if np.array_equal(before, after):
+        return refused | {cell}
+    return set()
 
 
 def random_cell(s: np.ndarray, rng: np.random.Generator) -> tuple[int, int]:
@@ -289,7 +312,38 @@ def plan_action(cell: tuple[int, int], view: RopeView, target: Target) -> Action
         direction = fitted if fitted @ along >= 0 else -fitted
     goal = target.path.matched_to(view.path)
     s = release_index(k, len(points), len(goal.points_px))
-    return Action(cell, k, s, points[k], direction, goal.points_px[s], goal.tangent(s))
+    release = into_target_cells(goal.points_px[s], goal.tangent(s), target.grid, shape)
+    return Action(cell, k, s, points[k], direction, release, goal.tangent(s))
+
+
+NUDGE_PX = 4.0  # the release point moves at most this far across the target's path (~6 mm)
+
+
+def into_target_cells(
+    point: np.ndarray, tangent: np.ndarray, grid: np.ndarray, shape: tuple[int, int], reach_px: float = NUDGE_PX
+) -> np.ndarray:
+    """The release point moved across the target's path, by at most ``reach_px``, to where
+    it lies deepest inside the target's grid cells. q counts cells: a target running along a
+    cell's edge is met or missed by a rope lying a few pixels to one side or the other (a
+    drop lands within ~5 px of where it aims), so the drop aims at the side that keeps the
+    rope in the target's cells. Where the point already lies ``reach_px`` deep, it stays."""
+    h, w = shape
+    rows, cols = grid.shape
+    r_edges = np.linspace(0, h, rows + 1).round().astype(int)
+    c_edges = np.linspace(0, w, cols + 1).round().astype(int)
+    inside = np.zeros(shape, np.uint8)
+    for i, j in np.argwhere(grid > 0):
+        inside[r_edges[i] : r_edges[i + 1], c_edges[j] : c_edges[j + 1]] = 1
+    depth = cv2.distanceTransform(inside, cv2.DIST_L2, 3)
+    normal = np.array([-tangent[1], tangent[0]])
+
+    def deep(p: np.ndarray) -> float:
+        u, v = int(np.clip(round(p[0]), 0, w - 1)), int(np.clip(round(p[1]), 0, h - 1))
+        return min(float(depth[v, u]), reach_px)
+
+    offsets = np.linspace(-reach_px, reach_px, 2 * int(reach_px) + 1)
+    scores = [deep(point + t * normal) - 0.01 * abs(t) for t in offsets]  # the nearest of the deepest
+    return point + offsets[int(np.argmax(scores))] * normal
 
 
 # -- pick and drop -------------------------------------------------------------------------
@@ -357,6 +411,11 @@ def park(hands: Hands, park_rad: np.ndarray, what: str) -> Iterator[None]:
     yield from follow_handle(handle, what)
 
 
+def lift_for(carry_m: float) -> float:
+    """How high a pick-and-drop lifts the rope for a carry of ``carry_m`` (see pick_and_drop)."""
+    return min(LIFT_M, max(LOW_LIFT_M, carry_m))
+
+
 def pick_and_drop(
     hands: Hands,
     grasp: np.ndarray,
@@ -366,7 +425,12 @@ def pick_and_drop(
     what: str = "pick_and_drop",
 ) -> Iterator[None]:
     """§5.3 with the TCP poses ``grasp`` and ``release`` (z at the grasp height): above,
-    down, close, up, over, down, open, up.
+    down, close, up, over, down, open, up. Up is z' = 5 cm for a carry of 5 cm or more (the
+    thesis' z'), as high as the carry is long for a shorter one, and 2 cm at least: a rope
+    lifted 5 cm lifts ~5 cm of itself on either side of the fingers off the table, and it
+    lands wherever the carry drags it. Measured on one world (seed 7000008, arc120@120,
+    the expert, 10 steps): 5 cm for every carry left the rope 6.6-11 px from the target
+    after step 3, 2 cm for every carry 3.3-5 px.
 
     Raises:
         SkillFailure: the fingers closed on nothing (after opening and rising again: a void
@@ -376,8 +440,9 @@ def pick_and_drop(
 
     motion = hands.motion
     above, over = grasp.copy(), release.copy()
-    above[2, 3] += LIFT_M
-    over[2, 3] += LIFT_M
+    lift = lift_for(float(np.linalg.norm(release[:2, 3] - grasp[:2, 3])))
+    above[2, 3] += lift
+    over[2, 3] += lift
     phase = "going over the grasp"
 
     def move(handle: Any) -> Iterator[None]:
@@ -530,6 +595,7 @@ class ReshapeRope(MotionSkill):
 
         progress: Reshaping | None = None
         dropped: tuple[np.ndarray, Action] | None = None  # the mask before the last drop, and its action
+        tried: tuple[tuple[int, int], np.ndarray] | None = None
         try:
             for step in range(max_steps + 1):
                 yield from park(hands, np.asarray(park_rad), self.NAME)
@@ -556,6 +622,9 @@ class ReshapeRope(MotionSkill):
                         if progress.void >= VOID_LIMIT:
                             raise SkillFailure(f"{reason} ({VOID_LIMIT} steps in a row did nothing)")
                 s = state(view.grid, progress.target.grid)
+                if tried is not None:  # the last pick-and-drop's cell and the state it met
+                    progress.refused = refused_after(progress.refused, tried[0], tried[1], s)
+                    tried = None
                 q = overlap(s)
                 progress.overlaps.append(round(q, 4))
                 self.context.events.emit(
@@ -575,11 +644,14 @@ class ReshapeRope(MotionSkill):
                         "reshape.untangle", node_path=self.node_path, step=step, end=int(action.k), loops=view.loops
                     )
                 else:
-                    choosable = s.copy()  # a cell whose action was refused waits for a success
+                    choosable = s.copy()  # a cell whose step changed nothing waits for a change
                     for refused in progress.refused:
                         choosable[refused] = min(int(choosable[refused]), 1)
                     if not (choosable >= 2).any():
-                        raise SkillFailure(f"no part of the rope can be grasped (refused: {sorted(progress.refused)})")
+                        raise SkillFailure(
+                            f"no part of the rope left to grasp: each cell's last pick-and-drop changed nothing "
+                            f"({sorted(progress.refused)})"
+                        )
                     if policy == "dqn":
                         cell = best_cell(dqn, choosable)
                     elif policy == "expert":
@@ -589,17 +661,16 @@ class ReshapeRope(MotionSkill):
                     action = plan_action(cell, view, progress.target)
                 grasp, release = poses_for(action, geometry)
                 progress.steps += 1
+                tried = (action.cell, s)
                 try:
                     yield from pick_and_drop(hands, grasp, release, force_n, what=self.NAME)
                     dropped = (view.mask, action)  # judged by the next frame's mask
-                    progress.refused.clear()
                 except SkillFailure as exc:
                     # A void grasp or a refused path: the step is lost, the next one chooses
-                    # again (a refused cell is left out until an action succeeds).
+                    # again (the cell is left out while the state stays as it was).
                     progress.void += 1
                     progress.lost += 1
                     if not str(exc).startswith("nothing grasped"):
-                        progress.refused.add(action.cell)
                         self.motion.stop()
                     self.context.events.emit("reshape.void", node_path=self.node_path, step=step, reason=str(exc))
                     if progress.void >= VOID_LIMIT:

@@ -19,6 +19,7 @@ from skills.perception.rope import (
     key_points,
     overlap,
     release_index,
+    rope_only,
     spatial_grid,
     state,
 )
@@ -179,6 +180,21 @@ def test_the_grid_marks_the_cells_a_rope_crosses() -> None:
     assert grid.shape == (10, 16)
     assert grid[2].all() and grid.sum() == 16  # row 100 // 36 = 2, every column
     assert spatial_grid(np.zeros((360, 480), bool)).sum() == 0
+
+
+def test_stray_detections_away_from_the_rope_leave_the_mask_and_its_grid() -> None:
+    rope = _drawn([(40, 100), (200, 110), (300, 200)])
+    split = rope.copy()
+    split[100:120, 118:122] = False  # a missed stretch 4 px long splits the rope in two
+    noisy = split.copy()
+    noisy[300:308, 400:410] = True  # stray blobs of a textured table, each enough to mark a cell
+    noisy[20:26, 420:430] = True
+    noisy[330:334, 20:60] = True
+    assert (spatial_grid(noisy) != spatial_grid(rope)).sum() == 3
+    cleaned = rope_only(noisy)
+    assert (cleaned == split).all()  # both pieces of the rope kept, every stray blob dropped
+    assert (spatial_grid(cleaned) == spatial_grid(rope)).all()
+    assert (rope_only(rope) == rope).all()
 
 
 def test_state_and_overlap_follow_eq_5_1_and_5_2() -> None:
@@ -376,6 +392,33 @@ def test_the_expert_puts_a_far_end_first_then_chases_the_grid_s_mismatches() -> 
     s = state(bent.grid, target.grid)
     cell = expert_cell(s, bent, target, (360, 480))
     assert s[cell] >= 2 and np.linalg.norm(cell_centre(cell, (360, 480)) - far) < 40
+
+
+def test_a_cell_whose_step_changed_nothing_waits_until_the_state_changes() -> None:
+    from skills.reshape import refused_after
+
+    before = np.zeros((10, 16), np.uint8)
+    before[2, 3:9] = 2
+    refused = refused_after(set(), (2, 4), before, before.copy())
+    assert refused == {(2, 4)}
+    assert refused_after(refused, (2, 5), before, before.copy()) == {(2, 4), (2, 5)}
+    after = before.copy()
+    after[3, 8] = 3
+    assert refused_after(refused, (2, 5), before, after) == set()
+
+
+def test_the_drop_aims_inside_the_target_s_cells_and_a_short_carry_lifts_less() -> None:
+    from skills.reshape import LIFT_M, LOW_LIFT_M, NUDGE_PX, into_target_cells, lift_for
+
+    grid = np.zeros((10, 16), np.uint8)
+    grid[2, 3:9] = 1  # the target's cells: row 2 spans v = 72..108 px
+    along = np.array([1.0, 0.0])
+    edge = into_target_cells(np.array([150.0, 71.0]), along, grid, (360, 480))
+    assert edge[0] == 150.0 and 73.0 <= edge[1] <= 71.0 + NUDGE_PX  # off the edge, into row 2
+    assert (into_target_cells(np.array([150.0, 90.0]), along, grid, (360, 480)) == [150.0, 90.0]).all()
+    low = into_target_cells(np.array([150.0, 107.0]), along, grid, (360, 480))
+    assert 107.0 - NUDGE_PX <= low[1] < 105.0
+    assert lift_for(0.005) == LOW_LIFT_M and lift_for(0.03) == 0.03 and lift_for(0.2) == LIFT_M
 
 
 def test_the_masks_after_a_drop_tell_a_move_from_a_void_grasp_and_a_slip() -> None:

@@ -27,6 +27,7 @@ from skills.reshape import (
     pick_and_drop,
     plan_action,
     poses_for,
+    refused_after,
     target_from_points,
 )
 from skills.reshape_shapes import shape_points
@@ -123,15 +124,12 @@ class ReshapeEnv:
             grasp, release = poses_for(action, self.camera)
             try:
                 self._run(pick_and_drop(self.hands, grasp, release))
-                self.refused.clear()
             except SkillFailure as exc:
                 # Nothing grasped, a path refused, a contact: the action did not do what
-                # it meant to, and counts as void (reward 0); a refused cell is not chosen
-                # again until an action succeeds.
+                # it meant to, and counts as void (reward 0).
                 self.last_failure = str(exc)
                 void = True
                 if not str(exc).startswith("nothing grasped"):
-                    self.refused.add(cell)
                     self.driver.motion.stop()
                     self.driver.wait(0.5)
         self.steps += 1
@@ -139,4 +137,5 @@ class ReshapeEnv:
             after = self.observe()
         except NoRope:
             return None, 0.0, void
+        self.refused = refused_after(self.refused, cell, observation.s, after.s)
         return after, reward(observation.q, after.q, void), void

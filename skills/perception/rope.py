@@ -14,6 +14,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 GRID_ROWS, GRID_COLS = 10, 16  # thesis §5.6: a 16 × 10 spatial grid
@@ -43,6 +44,31 @@ def spatial_grid(
             window = mask[r_edges[i] : r_edges[i + 1], c_edges[j] : c_edges[j + 1]]
             grid[i, j] = window.mean() >= threshold
     return grid
+
+
+def rope_only(mask: np.ndarray, gap_px: int = 6, large_share: float = 0.5) -> np.ndarray:
+    """The mask without the segmenter's stray detections: the rope is one body, so its
+    mask is the largest connected piece, the pieces of it that a missed stretch split off
+    (within ``gap_px`` of what is kept, taken in turn), and any piece at least
+    ``large_share`` of the largest. Blobs of a textured table elsewhere are dropped: each
+    of them, as small as 4 % of a grid cell, would mark the cell as rope (g_Th) and count
+    against q where there is no rope to move."""
+    mask = np.asarray(mask).astype(np.uint8)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    if count <= 2:
+        return mask.astype(bool)
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    keep = np.zeros(count, dtype=bool)
+    keep[1:] = areas >= large_share * areas.max()
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * gap_px + 1, 2 * gap_px + 1))
+    while True:
+        near = cv2.dilate(keep[labels].astype(np.uint8), kernel).astype(bool)
+        grown = keep.copy()
+        grown[np.unique(labels[near])] = True
+        grown[0] = False
+        if (grown == keep).all():
+            return keep[labels]
+        keep = grown
 
 
 def state(current: np.ndarray, target: np.ndarray) -> np.ndarray:
