@@ -109,16 +109,25 @@ def episode(job: tuple[int, str]) -> dict:
     }
 
 
-def mask_iou(renders: int) -> float:
+def mask_iou(renders: int) -> tuple[float, float]:
+    """The segmenter's mean IoU on renders of new worlds, as it comes and as the skill uses
+    it (stray detections away from the rope dropped: :func:`skills.reshape.observe`)."""
     from sim.training.rope_data import render_rope
     from skills.learning.rope_segmenter import iou, load_segmenter, rope_mask
+    from skills.perception.rope import NoRope
+    from skills.reshape import observe
 
     model = load_segmenter()
-    scores = []
+    raw, used = [], []
     for k in range(renders):
         sample = render_rope(SEED_BASE + 500 + k)
-        scores.append(iou(rope_mask(model, sample.image_rgb), sample.mask))
-    return float(np.mean(scores))
+        mask = rope_mask(model, sample.image_rgb)
+        raw.append(iou(mask, sample.mask))
+        try:
+            used.append(iou(observe(mask).mask, sample.mask))
+        except NoRope:
+            used.append(0.0)
+    return float(np.mean(raw)), float(np.mean(used))
 
 
 def main() -> None:
@@ -162,7 +171,7 @@ def main() -> None:
                 if out:
                     with out.open("a") as stream:
                         stream.write(json.dumps(row) + "\n")
-    iou = mask_iou(args.renders)
+    iou, iou_used = mask_iou(args.renders)
     figures: dict = {}
     print(f"{'policy':<8} {'<12':>6} {'<18':>6} {'median steps':>13} {'median final q':>15}")
     for policy in policies:
@@ -188,9 +197,12 @@ def main() -> None:
         if r["steps_to_goal"] is None:
             print(f"  not reached: scenario {r['scenario']} ({r['target']}, seed {r['seed']}) {r['policy']}: "
                   f"q {r['overlaps'][0]} -> {r['overlaps'][-1]}{' (rope lost)' if r['lost'] else ''}")  # fmt: skip
-    print(f"segmenter IoU on {args.renders} held-out renders: {iou:.3f}")
+    print(f"segmenter IoU on {args.renders} held-out renders: {iou:.3f} ({iou_used:.3f} with strays dropped)")
     figures.update(
-        mask_iou=round(iou, 4), scenarios=args.scenarios, seeds=f"{SEED_BASE}-{SEED_BASE + args.scenarios - 1}"
+        mask_iou=round(iou, 4),
+        mask_iou_used=round(iou_used, 4),
+        scenarios=args.scenarios,
+        seeds=f"{SEED_BASE}-{SEED_BASE + args.scenarios - 1}",
     )
     print(json.dumps(figures))
 
