@@ -1,0 +1,99 @@
+"""The reshaping agent's learning (thesis §5.4-5.5.6): the reward of eq. 5.3, the DQN's
+shape and its argmax over valid cells, the mirror images, rank-based replay, the double-DQN
+target, and the training command reproducing its weights from its seed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from sim.training.reshape_env import K_REWARD, reward
+from sim.training.train_reshape import GAMMA, RankReplay, Transition, _targets, mirrored
+from skills.learning.reshape_dqn import ReshapeDQN, best_cell, q_values, valid_cells
+
+
+def _state() -> np.ndarray:
+    s = np.zeros((10, 16), np.uint8)
+    s[2, 3:8] = 2  # rope only
+    s[2, 8:11] = 3  # both
+    s[3, 8:12] = 1  # target only
+    return s
+
+
+def test_the_reward_follows_eq_5_3() -> None:
+    k = K_REWARD
+    assert reward(0.5, 0.75, void=False) == pytest.approx(k * (1 + 0.25 / 0.5))
+    assert reward(0.0, 1.0, void=False) == pytest.approx(2 * k)  # the largest: a gain of all that was left
+    assert reward(0.6, 0.4, void=False) == pytest.approx(k / 2)  # a loss: k/2, valid but always less
+    assert reward(0.6, 0.6, void=False) == pytest.approx(k / 2)
+    assert reward(0.6, 0.9, void=True) == 0.0  # a void grasp earns nothing
+    assert all(reward(q, q + 1e-3, void=False) > k / 2 for q in (0.0, 0.5, 0.9))
+
+
+def test_the_dqn_maps_a_grid_to_a_grid_and_picks_only_where_the_rope_is() -> None:
+    torch.manual_seed(0)
+    model = ReshapeDQN().eval()
+    convolutions = [m for m in model.modules() if isinstance(m, torch.nn.Conv2d)]
+    assert len(convolutions) == 5 and sum(isinstance(m, torch.nn.BatchNorm2d) for m in model.modules()) == 4
+    s = _state()
+    assert q_values(model, s).shape == (10, 16)
+    assert (valid_cells(s) == (s >= 2)).all()
+    i, j = best_cell(model, s)
+    assert s[i, j] >= 2
+    q = np.where(s >= 2, q_values(model, s), -np.inf)
+    assert q[i, j] == q.max()
+
+
+def test_a_transition_and_its_mirror_images_keep_the_cell_on_the_same_rope() -> None:
+    s = _state()
+    after = s.copy()
+    after[2, 3] = 0
+    images = mirrored(Transition(s, (2, 4), 7.0, after))
+    assert len(images) == 4
+    for t in images:
+        assert t.s[t.cell] == s[2, 4] and t.r == 7.0
+        assert t.s_next is not None and t.s_next.sum() == after.sum()
+    flipped = images[3]  # rows and columns both
+    assert flipped.cell == (7, 11) and (flipped.s == s[::-1, ::-1]).all()
+    assert mirrored(Transition(s, (2, 4), 1.0, None))[1].s_next is None
+
+
+def test_rank_replay_draws_the_largest_errors_most_and_weights_them_least() -> None:
+    replay = RankReplay(np.random.default_rng(0))
+    for n in range(20):
+        replay.add(Transition(_state(), (2, 4), float(n), None))
+    replay.update(list(range(20)), np.arange(20, dtype=float))  # transition 19 has the largest error
+    index, weights = replay.sample(4000)
+    counts = np.bincount(index, minlength=20)
+    assert counts[19] > counts[10] > counts[0]
+    assert weights.max() == 1.0 and weights[np.asarray(index) == 19].max() < weights[np.asarray(index) == 0].min()
+    replay.add(Transition(_state(), (2, 5), 0.0, None))
+    assert replay.errors[-1] == max(replay.errors[:-1])  # a new one is seen soon
+
+
+def test_the_target_is_r_plus_gamma_q_of_the_target_net_at_the_online_net_s_choice() -> None:
+    torch.manual_seed(0)
+    model, target_net = ReshapeDQN().eval(), ReshapeDQN().eval()
+    s = _state()
+    ended = Transition(s, (2, 4), 10.0, None)
+    going = Transition(s, (2, 4), 5.0, s)
+    y = _targets(model, target_net, [ended, going])
+    assert y[0].item() == pytest.approx(10.0)  # an ended episode: y = r
+    a = best_cell(model, s)  # chosen by the online net over valid cells ...
+    expected = 5.0 + GAMMA * q_values(target_net, s)[a]  # ... valued by the target net
+    assert y[1].item() == pytest.approx(expected, rel=1e-5)
+
+
+@pytest.mark.slow  # ~2 min: two short trainings in the real reshape cell
+def test_the_dqn_training_command_reproduces_its_weights(tmp_path) -> None:
+    from sim.training.train_reshape import train_reshape_dqn
+
+    runs = []
+    for name in ("a", "b"):
+        out = tmp_path / f"{name}.pt"
+        figures = train_reshape_dqn(demonstrations=3, autonomous=2, seed=1, out=str(out), workers=1, progress=False)
+        assert figures["demonstrations"] == 3 and figures["updates"] == 5 * 8
+        runs.append(torch.load(out))
+    for key, value in runs[0].items():
+        assert torch.equal(value, runs[1][key]), key
