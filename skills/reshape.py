@@ -37,6 +37,7 @@ from .perception.rope import (
     NoRope,
     RopePath,
     cell_centre,
+    cell_edges,
     cell_of,
     key_points,
     overlap,
@@ -245,6 +246,15 @@ def refused_after(
     return set()
 
 
+def choosable(s: np.ndarray, refused: set[tuple[int, int]]) -> np.ndarray:
+    """The state as a policy should choose from it: the refused cells marked as holding no
+    rope (at most 1, the target's), so that no policy picks them."""
+    s = s.copy()
+    for cell in refused:
+        s[cell] = min(int(s[cell]), 1)
+    return s
+
+
 def random_cell(s: np.ndarray, rng: np.random.Generator) -> tuple[int, int]:
     cells = np.argwhere(s >= 2)
     i, j = cells[int(rng.integers(len(cells)))]
@@ -328,9 +338,7 @@ def into_target_cells(
     drop lands within ~5 px of where it aims), so the drop aims at the side that keeps the
     rope in the target's cells. Where the point already lies ``reach_px`` deep, it stays."""
     h, w = shape
-    rows, cols = grid.shape
-    r_edges = np.linspace(0, h, rows + 1).round().astype(int)
-    c_edges = np.linspace(0, w, cols + 1).round().astype(int)
+    r_edges, c_edges = cell_edges(shape, *grid.shape)
     inside = np.zeros(shape, np.uint8)
     for i, j in np.argwhere(grid > 0):
         inside[r_edges[i] : r_edges[i + 1], c_edges[j] : c_edges[j + 1]] = 1
@@ -644,20 +652,18 @@ class ReshapeRope(MotionSkill):
                         "reshape.untangle", node_path=self.node_path, step=step, end=int(action.k), loops=view.loops
                     )
                 else:
-                    choosable = s.copy()  # a cell whose step changed nothing waits for a change
-                    for refused in progress.refused:
-                        choosable[refused] = min(int(choosable[refused]), 1)
-                    if not (choosable >= 2).any():
+                    pickable = choosable(s, progress.refused)  # a cell whose step changed nothing waits for a change
+                    if not (pickable >= 2).any():
                         raise SkillFailure(
                             f"no part of the rope left to grasp: each cell's last pick-and-drop changed nothing "
                             f"({sorted(progress.refused)})"
                         )
                     if policy == "dqn":
-                        cell = best_cell(dqn, choosable)
+                        cell = best_cell(dqn, pickable)
                     elif policy == "expert":
-                        cell = expert_cell(choosable, view, progress.target, view.mask.shape)
+                        cell = expert_cell(pickable, view, progress.target, view.mask.shape)
                     else:
-                        cell = random_cell(choosable, rng)
+                        cell = random_cell(pickable, rng)
                     action = plan_action(cell, view, progress.target)
                 grasp, release = poses_for(action, geometry)
                 progress.steps += 1

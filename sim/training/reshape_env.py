@@ -22,6 +22,7 @@ from skills.reshape import (
     RopeView,
     TableCamera,
     Target,
+    choosable,
     observe,
     park,
     pick_and_drop,
@@ -107,10 +108,7 @@ class ReshapeEnv:
 
     def choosable(self, s: np.ndarray) -> np.ndarray:
         """The state as a policy should choose from it: refused cells marked empty."""
-        s = s.copy()
-        for cell in self.refused:
-            s[cell] = min(int(s[cell]), 1)
-        return s
+        return choosable(s, self.refused)
 
     def step(self, observation: Observation, cell: tuple[int, int]) -> tuple[Observation | None, float, bool]:
         """Grasp in ``cell``, drop on the projection; the next observation (None if the

@@ -28,6 +28,13 @@ class NoRope(ValueError):
     """The mask holds no rope (or too little of it to walk)."""
 
 
+def cell_edges(shape: tuple[int, int], rows: int = GRID_ROWS, cols: int = GRID_COLS) -> tuple[np.ndarray, np.ndarray]:
+    """The grid's window edges in pixels, rows then columns: equal windows, edges rounded
+    (the image's size need not divide evenly)."""
+    h, w = shape
+    return np.linspace(0, h, rows + 1).round().astype(int), np.linspace(0, w, cols + 1).round().astype(int)
+
+
 def spatial_grid(
     mask: np.ndarray, rows: int = GRID_ROWS, cols: int = GRID_COLS, threshold: float = GRID_THRESHOLD
 ) -> np.ndarray:
@@ -35,9 +42,7 @@ def spatial_grid(
     least ``threshold`` (thesis §5.5.2, Ω with g_Th). The image is cut into equal windows
     (its size need not divide evenly: the windows' edges are rounded)."""
     mask = np.asarray(mask, dtype=float)
-    h, w = mask.shape
-    r_edges = np.linspace(0, h, rows + 1).round().astype(int)
-    c_edges = np.linspace(0, w, cols + 1).round().astype(int)
+    r_edges, c_edges = cell_edges(mask.shape, rows, cols)
     grid = np.zeros((rows, cols), dtype=np.uint8)
     for i in range(rows):
         for j in range(cols):
