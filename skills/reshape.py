@@ -54,6 +54,11 @@ GRASP_Z_M = 0.010  # TCP over the table when grasping: the pads' lower edge 2 mm
 DROP_Z_M = 0.012
 LIFT_M = 0.05  # z' of §5.3, for a carry at least this long
 LOW_LIFT_M = 0.02  # the least lift: a shorter carry lifts as high as it is long
+# The descent to drop. A simulator corner: at 5 cm/s, a stretch of rope hanging straight
+# below the fingers, pushed end-on into the table, went through it and the rope flew off
+# (world 7000022, hook@60, cell (3, 11): a link 4 mm under the table, then 15 m/s); at 2 and
+# 1 cm/s it folds onto the table as a real rope does at any speed. tests/test_rope.py.
+DROP_SPEED_M_S = 0.02
 TABLE_MARGIN_M = 0.0005  # how near the table the fingers' planned paths may come
 ROPE_WIDTH_M = 0.005
 KEY_POINTS = 32
@@ -376,19 +381,27 @@ def tcp_over(xy: np.ndarray, direction_xy: np.ndarray, z_m: float) -> np.ndarray
     return pose
 
 
+STRAIGHT_SLOWER = (1.0, 0.5, 0.25)  # a line too fast for a joint is tried at these fractions
+
+
 def _straight(motion: Any, target: np.ndarray, speed_m_s: float) -> Any:
-    """A straight line to ``target``; where the line would need a joint faster than its
-    limit (near a singularity), a joint move there instead (over 5 cm, nearly as straight).
-    A path that collides is refused either way."""
+    """A straight line to ``target``. Where the line would need a joint faster than its
+    limit (near a singularity), the same line slower (half, then a quarter of the speed);
+    only then a joint move there (over 5 cm, nearly as straight, but not quite: from the
+    grasp height, world 7000018's lift by joint move dipped the TCP 0.4 mm and tilted it
+    0.9°, and a finger pressed 15 N into the table, where the line at half speed needed
+    joint 1 at 0.34 of its 0.65 rad/s). A path that collides is refused either way."""
     from wiring_bt.motion.collision import PathCollides
     from wiring_bt.motion.kinematics import Unreachable
 
-    try:
-        return motion.move_linear(target, speed_m_s=speed_m_s)
-    except PathCollides:
-        raise
-    except Unreachable:
-        return motion.move_to_pose(target, speed=0.3)
+    for fraction in STRAIGHT_SLOWER:
+        try:
+            return motion.move_linear(target, speed_m_s=speed_m_s * fraction)
+        except PathCollides:
+            raise
+        except Unreachable:
+            continue
+    return motion.move_to_pose(target, speed=0.3)
 
 
 PARK_VIA_M = (0.42, 0.15)  # x at least, z at least: the TCP's way point before parking
@@ -476,7 +489,7 @@ def pick_and_drop(
         yield from move(motion.move_to_pose(over, speed=0.5))
         with motion.close_to("table", TABLE_MARGIN_M):
             phase = "descending to drop"
-            yield from move(_straight(motion, release, 0.05))
+            yield from move(_straight(motion, release, DROP_SPEED_M_S))
             hands.backend.command_gripper(width_m, 20.0)
             yield from fingers_stopped(hands.backend, hands.now_s)
             phase = "rising"

@@ -468,3 +468,56 @@ def test_parking_from_low_over_the_table_goes_out_and_up_first_when_the_joint_pa
     assert motion.lines[0][:3, 3] == pytest.approx([PARK_VIA_M[0], 0.1, PARK_VIA_M[1]])
     with pytest.raises(SkillFailure, match="cannot park the arm out of the camera's view: the planned path collides"):
         list(park(Hands(None, Motion(refusals=2), lambda: 0.0), PARK, "reshape_rope"))
+
+
+def test_a_straight_line_too_fast_for_a_joint_goes_slower_before_it_becomes_a_joint_move() -> None:
+    from skills.reshape import _straight
+    from wiring_bt.motion.collision import Collision, PathCollides
+    from wiring_bt.motion.kinematics import Unreachable
+
+    class Motion:  # a line needs a joint past its limit above ``fastest`` m/s
+        def __init__(self, fastest: float, collides: bool = False) -> None:
+            self.fastest, self.collides, self.asked = fastest, collides, []
+
+        def move_linear(self, target: np.ndarray, speed_m_s: float) -> str:
+            self.asked.append(speed_m_s)
+            if self.collides:
+                raise PathCollides(Collision("panda_leftfinger", "table", np.zeros(3), 0.4))
+            if speed_m_s > self.fastest:
+                raise Unreachable("the straight line needs joint 1 at 0.67 rad/s (limit 0.65 rad/s)")
+            return "line"
+
+        def move_to_pose(self, target: np.ndarray, speed: float) -> str:
+            return "joint move"
+
+    target = np.eye(4)
+    slow = Motion(fastest=0.06)
+    assert _straight(slow, target, 0.1) == "line" and slow.asked == [0.1, 0.05]
+    never = Motion(fastest=0.0)
+    assert _straight(never, target, 0.1) == "joint move" and never.asked == [0.1, 0.05, 0.025]
+    with pytest.raises(PathCollides):
+        _straight(Motion(fastest=1.0, collides=True), target, 0.1)
+
+
+@pytest.mark.slow  # ~25 s: one world, one pick-and-drop
+def test_a_stretch_hanging_below_the_fingers_folds_onto_the_table_as_the_drop_descends() -> None:
+    """The simulator corner of skills.reshape.DROP_SPEED_M_S: the rope held by its end (key
+    point 2 of 32; world 7000022, hook@60, cell (3, 11)); at 5 cm/s the stretch below the
+    fingers went end-on through the table and the rope flew off. At the drop speed it stays
+    on the table and at rest."""
+    from sim.training.reshape_env import ReshapeEnv
+
+    env = ReshapeEnv(7000022, ("hook", 60.0))
+    try:
+        observation = env.observe()
+        after, _, void = env.step(observation, (3, 11))
+        last = len(observation.view.path.points_px) - 1
+        assert env.last_action is not None and min(env.last_action.k, last - env.last_action.k) <= 2  # by an end
+        assert after is not None and not void, env.last_failure
+        rope = env.driver.backend.scene.rope
+        points = rope.centreline()
+        assert points[:, 2].min() > 0.0 and points[:, 2].max() < 0.01  # on the table, none under it
+        assert rope.max_speed_m_s() < 0.05
+        assert np.logical_xor(after.view.mask, observation.view.mask).sum() > 200  # it was carried
+    finally:
+        env.close()
