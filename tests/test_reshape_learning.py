@@ -1,6 +1,7 @@
 """The reshaping agent's learning (thesis §5.4-5.5.6): the reward of eq. 5.3, the DQN's
 shape and its argmax over valid cells, the mirror images, rank-based replay, the double-DQN
-target, and the training command reproducing its weights from its seed."""
+target, the demonstrations' large-margin loss, and the training command reproducing its
+weights from its seed."""
 
 from __future__ import annotations
 
@@ -9,7 +10,16 @@ import pytest
 import torch
 
 from sim.training.reshape_env import K_REWARD, reward
-from sim.training.train_reshape import GAMMA, RankReplay, Transition, _targets, mirrored
+from sim.training.train_reshape import (
+    GAMMA,
+    MARGIN,
+    RankReplay,
+    Transition,
+    _targets,
+    learn,
+    margin_loss,
+    mirrored,
+)
 from skills.learning.reshape_dqn import ReshapeDQN, best_cell, q_values, valid_cells
 
 
@@ -57,6 +67,7 @@ def test_a_transition_and_its_mirror_images_keep_the_cell_on_the_same_rope() -> 
     flipped = images[3]  # rows and columns both
     assert flipped.cell == (7, 11) and (flipped.s == s[::-1, ::-1]).all()
     assert mirrored(Transition(s, (2, 4), 1.0, None))[1].s_next is None
+    assert all(t.demo for t in mirrored(Transition(s, (2, 4), 1.0, None, demo=True)))
 
 
 def test_rank_replay_draws_the_largest_errors_most_and_weights_them_least() -> None:
@@ -83,6 +94,39 @@ def test_the_target_is_r_plus_gamma_q_of_the_target_net_at_the_online_net_s_choi
     a = best_cell(model, s)  # chosen by the online net over valid cells ...
     expected = 5.0 + GAMMA * q_values(target_net, s)[a]  # ... valued by the target net
     assert y[1].item() == pytest.approx(expected, rel=1e-5)
+
+
+def test_the_margin_loss_is_zero_only_when_the_expert_s_cell_leads_every_valid_cell_by_the_margin() -> None:
+    s = _state()
+    valid = torch.from_numpy(valid_cells(s))[None]
+    expert = torch.tensor([2 * 16 + 9])
+    q = torch.zeros(1, 10, 16)
+    q[0, 2, 9] = MARGIN
+    q[0, 3, 9] = 100.0  # a target-only cell: not valid, never competes
+    assert margin_loss(q, expert, valid).item() == 0.0
+    q[0, 2, 4] = 2.0  # a valid cell within the margin of the expert's
+    assert margin_loss(q, expert, valid).item() == pytest.approx(2.0)
+    q[0, 2, 9] = -1.0  # the expert's cell below the margin
+    assert margin_loss(q, expert, valid).item() == pytest.approx(2.0 + MARGIN + 1.0)
+
+
+def test_a_demonstrated_cell_becomes_the_dqn_s_choice_and_an_explored_one_does_not() -> None:
+    s = _state()
+    chosen = {}
+    for demo in (True, False):
+        torch.manual_seed(0)
+        model, target_net = ReshapeDQN().eval(), ReshapeDQN().eval()
+        target_net.load_state_dict(model.state_dict())
+        optimiser = torch.optim.Adam(model.parameters(), lr=1e-3)
+        replay = RankReplay(np.random.default_rng(0))
+        start = best_cell(model, s)
+        cell = (2, 10) if start != (2, 10) else (2, 3)
+        replay.add(Transition(s, cell, K_REWARD / 2, None, demo=demo))  # a loss's reward: no greed for it
+        for _ in range(150):
+            learn(model, target_net, optimiser, replay)
+        chosen[demo] = (cell, best_cell(model, s))
+    assert chosen[True][1] == chosen[True][0]
+    assert chosen[False][1] != chosen[False][0]  # Q(s, cell) → 5 alone does not lift it above the rest
 
 
 @pytest.mark.slow  # ~2 min: two short trainings in the real reshape cell

@@ -10,6 +10,8 @@ As §5.5.6 says:
   (ε-greedy from 0.7 down to 0.1; q_Th raised by 0.1 every 50 transitions up to 0.8);
 - 30 target shapes (:data:`skills.reshape_shapes.TARGET_SHAPES`), changed every 15
   transitions or whenever q reaches q_Th.
+One departure: the demonstrated transitions also carry DQfD's large-margin loss (see
+:data:`MARGIN`), so that the expert's cells lead the DQN's choice from the start.
 The target y = r + γ·Q(s', argmax_a' Q(s', a')) takes a' over valid cells (the rope's), with
 a target network refreshed every 100 updates; a transition that reaches q_Th ends its
 episode (y = r). Mirror images of every transition (the cell and its physics are
@@ -47,6 +49,13 @@ Q_THRESHOLD = (0.5, 0.8)
 Q_STEP, Q_EVERY = 0.1, 50
 RETARGET_EVERY = 15
 UPDATES_PER_TRANSITION = 8
+# Demonstrations as DQfD uses them (a departure from §5.5.6, where they only fill the
+# replay): a large-margin loss keeps the expert's cell above every other valid cell by
+# MARGIN (k/2: a gain's reward above a loss'). Without it, 100 + 150 transitions left a DQN
+# whose cells did worse than random valid ones (0.300 vs 0.533 in < 12 steps, 30 scenarios):
+# cells never demonstrated nor tried kept the arbitrary Q-values they started with.
+MARGIN = 5.0
+MARGIN_WEIGHT = 1.0
 TARGET_SYNC = 100
 
 
@@ -56,6 +65,7 @@ class Transition:
     cell: tuple[int, int]
     r: float
     s_next: np.ndarray | None  # None: the episode ended (q reached q_Th, or the rope was lost)
+    demo: bool = False  # the expert chose the cell
 
 
 def mirrored(t: Transition) -> list[Transition]:
@@ -72,7 +82,7 @@ def mirrored(t: Transition) -> list[Transition]:
 
             i, j = t.cell
             cell = (rows - 1 - i if flip_rows else i, cols - 1 - j if flip_cols else j)
-            out.append(Transition(f(t.s), cell, t.r, f(t.s_next)))  # type: ignore[arg-type]
+            out.append(Transition(f(t.s), cell, t.r, f(t.s_next), t.demo))  # type: ignore[arg-type]
     return out
 
 
@@ -118,6 +128,16 @@ def _targets(model: ReshapeDQN, target_net: ReshapeDQN, batch: list[Transition])
     return y
 
 
+def margin_loss(q_all: torch.Tensor, cells: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """DQfD's large-margin loss (Hester et al. 2018) per demonstrated transition:
+    max over valid cells a of [Q(s, a) + l(a_E, a)] − Q(s, a_E), with l = MARGIN for every
+    cell but the expert's a_E. Zero once the expert's cell leads every other by the margin."""
+    flat, valid = q_all.flatten(1), valid.flatten(1)
+    bonus = torch.full_like(flat, MARGIN).scatter(1, cells[:, None], 0.0)
+    best = (flat + bonus).masked_fill(~valid, -1e9).max(dim=1).values
+    return best - flat.gather(1, cells[:, None])[:, 0]
+
+
 def learn(model: ReshapeDQN, target_net: ReshapeDQN, optimiser: Any, replay: RankReplay) -> float:
     index, weights = replay.sample(min(BATCH, len(replay.items)))
     batch = [replay.items[i] for i in index]
@@ -125,10 +145,14 @@ def learn(model: ReshapeDQN, target_net: ReshapeDQN, optimiser: Any, replay: Ran
     cells = torch.tensor([t.cell[0] * t.s.shape[1] + t.cell[1] for t in batch])
     y = _targets(model, target_net, batch)
     model.train()
-    q = model(states).flatten(1).gather(1, cells[:, None])[:, 0]
-    loss = (
-        torch.from_numpy(weights.astype(np.float32)) * torch.nn.functional.smooth_l1_loss(q, y, reduction="none")
-    ).mean()
+    q_all = model(states)
+    q = q_all.flatten(1).gather(1, cells[:, None])[:, 0]
+    w = torch.from_numpy(weights.astype(np.float32))
+    loss = (w * torch.nn.functional.smooth_l1_loss(q, y, reduction="none")).mean()
+    demo = torch.tensor([t.demo for t in batch])
+    if MARGIN_WEIGHT and bool(demo.any()):
+        valid = torch.from_numpy(np.array([valid_cells(t.s) for t in batch]))
+        loss = loss + MARGIN_WEIGHT * (w * margin_loss(q_all, cells, valid) * demo).sum() / len(batch)
     optimiser.zero_grad()
     loss.backward()
     optimiser.step()
@@ -285,7 +309,7 @@ def train_reshape_dqn(
                 cell, r, void, after = worlds.answer(w)
                 s = current[w][0]
                 ended = after is None or after[1] >= q_threshold
-                for t in mirrored(Transition(s, cell, r, None if ended else after[0])):
+                for t in mirrored(Transition(s, cell, r, None if ended else after[0], demo)):
                     replay.add(t)
                 rewards.append(r)
                 voids += int(void)
