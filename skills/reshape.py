@@ -389,8 +389,9 @@ def _straight(motion: Any, target: np.ndarray, speed_m_s: float) -> Any:
     limit (near a singularity), the same line slower (half, then a quarter of the speed);
     only then a joint move there (over 5 cm, nearly as straight, but not quite: from the
     grasp height, world 7000018's lift by joint move dipped the TCP 0.4 mm and tilted it
-    0.9°, and a finger pressed 15 N into the table, where the line at half speed needed
-    joint 1 at 0.34 of its 0.65 rad/s). A path that collides is refused either way."""
+    0.9°, and a finger pressed 15 N into the table; the line needed joint 1 at 0.67 rad/s
+    against its 0.65, and at half the speed it was planned and the step went on). A path
+    that collides is refused either way."""
     from wiring_bt.motion.collision import PathCollides
     from wiring_bt.motion.kinematics import Unreachable
 

@@ -521,3 +521,21 @@ def test_a_stretch_hanging_below_the_fingers_folds_onto_the_table_as_the_drop_de
         assert np.logical_xor(after.view.mask, observation.view.mask).sum() > 200  # it was carried
     finally:
         env.close()
+
+
+@pytest.mark.slow  # ~30 s: one world, one pick-and-drop
+def test_a_lift_too_fast_for_a_joint_goes_straight_up_slower_and_leaves_the_table_untouched() -> None:
+    """World 7000018, l@90, the expert's first cell (7, 9): the 5 cm lift at 0.1 m/s needs
+    joint 1 past its limit; as a joint move from the grasp height it pressed a finger 15 N
+    into the table (a collision, the rope stuck to the hand). Slower, it goes straight up."""
+    from sim.training.reshape_env import ReshapeEnv
+
+    env = ReshapeEnv(7000018, ("l", 90.0))
+    try:
+        observation = env.observe()
+        after, _, void = env.step(observation, (7, 9))
+        assert env.last_failure is None and not void and after is not None
+        assert env.driver.backend.scene.rope.centreline()[:, 2].max() < 0.01  # on the table, not on the hand
+        assert after.q > observation.q
+    finally:
+        env.close()
