@@ -35,7 +35,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from skills.learning.reshape_dqn import WEIGHTS, ReshapeDQN, q_values, save_dqn, valid_cells
+from skills.learning.reshape_dqn import WEIGHTS, ReshapeDQN, best_cell, save_dqn, valid_cells
 from skills.reshape_shapes import TARGET_SHAPES
 
 DEMONSTRATIONS = 200
@@ -251,6 +251,8 @@ def train_reshape_dqn(
     progress: bool = True,
 ) -> dict[str, Any]:
     """Demonstrations, then autonomous exploration, learning after every transition."""
+    from skills.reshape import random_cell
+
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     torch.manual_seed(seed)
@@ -298,11 +300,9 @@ def train_reshape_dqn(
                 if demo:
                     choice = None
                 elif rng.random() < epsilon:
-                    cells = np.argwhere(valid_cells(s))
-                    choice = tuple(int(v) for v in cells[int(rng.integers(len(cells)))])
+                    choice = random_cell(s, rng)
                 else:
-                    q = np.where(valid_cells(s), q_values(model, s), -np.inf)
-                    choice = tuple(int(v) for v in np.unravel_index(int(np.argmax(q)), q.shape))
+                    choice = best_cell(model, s)
                 worlds.ask(w, "act", choice)
                 asked.append(w)
             for w in asked:
