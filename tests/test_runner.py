@@ -113,6 +113,38 @@ def test_faults_reach_the_backend_and_the_summary(tree_file, registry, tmp_path)
     assert injected[0]["fault"] == "bad_grasp:wire=W1,attempt=1"
 
 
+def test_an_item_skipped_after_a_failure_gets_no_figures_of_the_item_that_failed(tree_file, registry, tmp_path) -> None:
+    path = tree_file(
+        """
+        version: 1
+        name: skipped_rows
+        backend: {kind: none}
+        blackboard:
+          netlist: [{wire: W1}, {wire: W2}, {wire: W3}]
+        root:
+          for_each:
+            items: "{netlist}"
+            as: connection
+            report: connections
+            child:
+              retry:
+                name: try twice
+                attempts: 2
+                child:
+                  sequence:
+                    children:
+                      - wait: {seconds: 0.1}
+                      - check: {key: connection.wire, equals: W1}
+        """
+    )
+    run_in_process(path, registry, tmp_path)
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    first, second, third = summary["connections"]
+    assert first["status"] == "SUCCESS" and first["attempts"] == 1 and first["robot_s"] > 0
+    assert second["status"] == "FAILURE" and second["attempts_by_stage"] == {"try twice": 2}
+    assert third == {"wire": "W3", "status": "SKIPPED", "attempts": 0, "failure_reason": "an earlier item failed"}
+
+
 def test_the_backend_is_told_each_for_each_item_and_retry_attempt(tree_file, registry, tmp_path) -> None:
     path = tree_file(
         """

@@ -185,13 +185,17 @@ class EventLog:
         elif fields.get("report"):
             item = fields.get("item")
             row = dict(item) if isinstance(item, Mapping) else {"item": item}
-            tries = max(self._tries.get(path, {}).values(), default=1) if fields.get("tried") else 0
+            tried = bool(fields.get("tried"))
+            tries = max(self._tries.get(path, {}).values(), default=1) if tried else 0
             row.update(status=fields.get("status"), attempts=tries, failure_reason=fields.get("reason"))
-            stages = self._tries.get(path, {})
+            # What the item's skills measured, its tries per stage and its robot time belong
+            # to the item that ran; an item skipped after it has none of them.
+            stages = self._tries.get(path, {}) if tried else {}
             if stages:  # tries per retry below the loop, by the retry's name
                 row["attempts_by_stage"] = {stage.rsplit("/", 1)[-1]: n for stage, n in stages.items()}
-            row.update(self._rows.get(path, {}))
-            if path in self._item_started:
+            if tried:
+                row.update(self._rows.get(path, {}))
+            if tried and path in self._item_started:
                 row["robot_s"] = round(self.clock.now_s - self._item_started[path], 3)
             self.tables.setdefault(str(fields["report"]), []).append(row)
 
