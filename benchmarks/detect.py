@@ -10,7 +10,7 @@
    worlds), physical grasps only: a grasp whose wire had left the fingers by the time the
    side camera looked (or that the arm could not reach) is counted apart as lost.
 
-    python benchmarks/detect.py [--quick] [--seeds 0,1,2]
+    python benchmarks/detect.py [--quick] [--seeds 0,1,2] [--parts positions,detector,classifier]
 
 Last line: {"position_error_mm_10_views": ..., "detector_map50": ..., "angle_error_deg": ...,
 "bad_grasp_precision": ..., "bad_grasp_recall": ...}
@@ -88,10 +88,16 @@ def detector_figures(images: int, seed: int) -> dict:
 
 def classifier_figures(grasps: int, on_ferrule: int, seed: int) -> dict:
     """Precision and recall on ``grasps`` new grasps drawn as the training set's are, by kind;
-    and, apart, the share of ``on_ferrule`` grasps (pads wholly on the ferrule) that touch
-    catches, the band a flat pad cannot tell from a good grasp."""
-    from sim.training.train_grasp import collect_grasps, metrics_of_shipped, precision_recall_bad, recall_by_kind
-    from skills.learning.grasp_classifier import good_probability, load_classifier
+    and, apart, the share of ``on_ferrule`` grasps (pads wholly on the ferrule) caught: the
+    band a flat pad cannot tell from a good grasp, which the fingers' opening tells."""
+    from sim.training.train_grasp import (
+        collect_grasps,
+        metrics_of_shipped,
+        p_good,
+        precision_recall_bad,
+        recall_by_kind,
+    )
+    from skills.learning.grasp_classifier import load_classifier
 
     model, threshold = load_classifier(), metrics_of_shipped()["threshold"]
     collected = collect_grasps(grasps, seed, progress=False)
@@ -101,7 +107,7 @@ def classifier_figures(grasps: int, on_ferrule: int, seed: int) -> dict:
     figures["lost"] = len(collected) - len(samples)
     band = collect_grasps(on_ferrule, seed + 1, progress=False, kind="on_ferrule") if on_ferrule else []
     bad_band = [s for s in band if not s.good and not s.lost]
-    caught = good_probability(model, np.array([s.taxels_n for s in bad_band])) < threshold if bad_band else []
+    caught = p_good(model, bad_band) < threshold
     figures["on_ferrule"] = {"grasps": len(band), "bad": len(bad_band), "caught": int(np.sum(caught))}
     return figures
 
@@ -122,84 +128,92 @@ def _cell(errors: list[float]) -> str:
     return f"{shown} ({_failed(errors)})"
 
 
+PARTS = ("positions", "detector", "classifier")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer wires, views and samples (a smoke run)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the held-out images and grasps (+1000)")
     parser.add_argument("--seeds", default="", help="world seeds of the position errors (default 0,1,2; quick: 0)")
+    parser.add_argument(
+        "--parts", default=",".join(PARTS), help=f"which to measure, comma-separated (default: {','.join(PARTS)})"
+    )
     args = parser.parse_args()
+    parts = [part.strip() for part in args.parts.split(",") if part.strip()]
+    unknown = sorted(set(parts) - set(PARTS))
+    if unknown or not parts:
+        parser.error(f"--parts: unknown {', '.join(unknown) or '(none given)'}; choose from {', '.join(PARTS)}")
     if args.quick:
         wires, views, paths, images, grasps, on_ferrule = ["W1"], [2, 10], ["parallel"], 60, 8, 2
     else:
         wires, views, paths, images, grasps, on_ferrule = (
             ["W1", "W2", "W3", "W4"],
             [2, 4, 6, 10, 15, 20],
-            [
-                "parallel",
-                "orthogonal",
-            ],
+            ["parallel", "orthogonal"],
             600,
             120,
             20,
         )
     seeds = [int(x) for x in args.seeds.split(",")] if args.seeds else ([0] if args.quick else [0, 1, 2])
-    errors = position_errors(wires, views, paths, seeds)
-    detector = detector_figures(images, seed=1000 + args.seed)  # scenes never trained on
-    classifier = classifier_figures(grasps, on_ferrule, seed=1000 + args.seed)
-
-    runs = len(wires) * len(seeds)
-    print(
-        f"terminal tip position error (mm), median over {runs} detections ({', '.join(wires)} at seeds "
-        f"{', '.join(map(str, seeds))}, the drawn world); failed detections in brackets"
-    )
-    print(f"{'views':>6}" + "".join(f"{path:>18}" for path in paths))
-    for n in views:
-        row = "".join(f"{_cell(errors[path][n]):>18}" for path in paths)
-        print(f"{n:>6}{row}")
-    print("(thesis Fig. 2.9: about 10 mm after 10-15 views, the parallel path best)")
-    print(f"\ndetector on {detector['images']} held-out images ({detector['labels']} terminals, new scenes)")
-    print(f"  mAP@0.5 {detector['map50']:.3f}   (thesis: YOLO 0.854, LOOP_10 0.99; target >= 0.95)")
-    print(f"  angle error {detector['angle_error_deg']:.2f}° mean")
-    print(
-        f"\ngrasp classifier on {classifier['samples']} held-out grasps ({classifier['bad']} bad; "
-        f"{classifier['lost']} lost apart: the wire left the fingers, or no approach)"
-    )
-    print(
-        f"  bad-grasp precision {classifier['bad_grasp_precision']:.3f}, recall {classifier['bad_grasp_recall']:.3f}"
-        "   (target: precision 1.0, recall >= 0.9)"
-    )
-    print(f"  recall by kind of bad grasp: {classifier['recall_by_kind']}")
-    print(f"  of the grasps let through, {classifier['accepted_good_share']:.3f} are good")
-    band = classifier["on_ferrule"]
-    print(
-        f"  pads wholly on the ferrule (8-12 mm from the tip, not in the set above): {band['caught']} of "
-        f"{band['bad']} bad ones caught by touch (left to correct_pose's side camera)"
-    )
-    ten = 10 if 10 in views else views[-1]
-    print(
-        json.dumps(
-            {
-                "position_error_mm_10_views": _median_mm(errors["parallel"][ten]),
-                "failed_detections_10_views": _failed(errors["parallel"][ten]),
-                "detector_map50": round(detector["map50"], 4),
-                "angle_error_deg": round(detector["angle_error_deg"], 2),
-                "bad_grasp_precision": round(classifier["bad_grasp_precision"], 3),
-                "bad_grasp_recall": round(classifier["bad_grasp_recall"], 3),
-                "position_error_mm": {path: {str(n): _median_mm(v) for n, v in errors[path].items()} for path in paths},
-                "failed_detections": {path: {str(n): _failed(v) for n, v in errors[path].items()} for path in paths},
-                "detections_per_cell": runs,
-                "world_seeds": seeds,
-                "wires": wires,
-                "held_out_images": detector["images"],
-                "held_out_grasps": classifier["samples"],
-                "lost_grasps": classifier["lost"],
-                "bad_grasp_recall_by_kind": classifier["recall_by_kind"],
-                "accepted_good_share": round(classifier["accepted_good_share"], 3),
-                "on_ferrule_grasps": classifier["on_ferrule"],
-                "seed": args.seed,
-            }
+    last: dict = {}
+    if "positions" in parts:
+        errors = position_errors(wires, views, paths, seeds)
+        runs = len(wires) * len(seeds)
+        print(
+            f"terminal tip position error (mm), median over {runs} detections ({', '.join(wires)} at seeds "
+            f"{', '.join(map(str, seeds))}, the drawn world); failed detections in brackets"
         )
-    )
+        print(f"{'views':>6}" + "".join(f"{path:>18}" for path in paths))
+        for n in views:
+            row = "".join(f"{_cell(errors[path][n]):>18}" for path in paths)
+            print(f"{n:>6}{row}")
+        print("(thesis Fig. 2.9: about 10 mm after 10-15 views, the parallel path best)")
+        ten = 10 if 10 in views else views[-1]
+        last |= {
+            "position_error_mm_10_views": _median_mm(errors["parallel"][ten]),
+            "failed_detections_10_views": _failed(errors["parallel"][ten]),
+            "position_error_mm": {path: {str(n): _median_mm(v) for n, v in errors[path].items()} for path in paths},
+            "failed_detections": {path: {str(n): _failed(v) for n, v in errors[path].items()} for path in paths},
+            "detections_per_cell": runs,
+            "world_seeds": seeds,
+            "wires": wires,
+        }
+    if "detector" in parts:
+        detector = detector_figures(images, seed=1000 + args.seed)  # scenes never trained on
+        print(f"\ndetector on {detector['images']} held-out images ({detector['labels']} terminals, new scenes)")
+        print(f"  mAP@0.5 {detector['map50']:.3f}   (thesis: YOLO 0.854, LOOP_10 0.99; target >= 0.95)")
+        print(f"  angle error {detector['angle_error_deg']:.2f}° mean")
+        last |= {
+            "detector_map50": round(detector["map50"], 4),
+            "angle_error_deg": round(detector["angle_error_deg"], 2),
+            "held_out_images": detector["images"],
+        }
+    if "classifier" in parts:
+        classifier = classifier_figures(grasps, on_ferrule, seed=1000 + args.seed)
+        print(
+            f"\ngrasp classifier on {classifier['samples']} held-out grasps ({classifier['bad']} bad; "
+            f"{classifier['lost']} lost apart: the wire left the fingers, or no approach)"
+        )
+        precision, recall = classifier["bad_grasp_precision"], classifier["bad_grasp_recall"]
+        print(f"  bad-grasp precision {precision:.3f}, recall {recall:.3f}   (target: precision 1.0, recall >= 0.9)")
+        print(f"  recall by kind of bad grasp: {classifier['recall_by_kind']}")
+        print(f"  of the grasps let through, {classifier['accepted_good_share']:.3f} are good")
+        band = classifier["on_ferrule"]
+        print(
+            f"  pads wholly on the ferrule (8-12 mm from the tip, not in the set above): {band['caught']} of "
+            f"{band['bad']} bad ones caught"
+        )
+        last |= {
+            "bad_grasp_precision": round(classifier["bad_grasp_precision"], 3),
+            "bad_grasp_recall": round(classifier["bad_grasp_recall"], 3),
+            "held_out_grasps": classifier["samples"],
+            "lost_grasps": classifier["lost"],
+            "bad_grasp_recall_by_kind": classifier["recall_by_kind"],
+            "accepted_good_share": round(classifier["accepted_good_share"], 3),
+            "on_ferrule_grasps": classifier["on_ferrule"],
+        }
+    print(json.dumps(last | {"parts": parts, "seed": args.seed}))
 
 
 if __name__ == "__main__":

@@ -768,6 +768,11 @@ class PyBulletBackend:
             poses["inspection"] = Pose.from_matrix(transform(rot_x(math.pi), inspection["tcp"]))
         return poses
 
+    def wire_diameters(self) -> dict[str, float]:
+        """Each wire's insulation diameter, m, from the scene file."""
+        assert self.scene is not None
+        return {name: slot.spec.diameter_m for name, slot in self.scene.wires.items()}
+
     def cell_model(self) -> list[CellBody]:
         """The cell's static bodies as the cell model knows them (DESIGN §5): the table, the
         rack and each terminal block as a box at its nominal pose, from the scene file; not

@@ -314,6 +314,13 @@ def _wire_spec(entry: dict[str, Any], rack: dict[str, Any]) -> WireSpec:
     return maker(entry["name"], rgba)
 
 
+def wire_diameters(config: dict[str, Any]) -> dict[str, float]:
+    """Each wire's insulation diameter, m, as the scene file names it and the simulated wire
+    has it (what a real cell's harness data gives)."""
+    rack = config.get("rack", {})
+    return {entry["name"]: _wire_spec(entry, rack).diameter_m for entry in config.get("wires", [])}
+
+
 BLOCK_WALL_M = 0.004  # a terminal block's walls around the hole and its back
 
 

@@ -83,7 +83,8 @@ class GraspWire(MotionSkill, GripperSkill):
 
 
 class VerifyGrasp(MotionSkill):
-    """Classify the grasp from the tactile frame (MLP, thesis §2.5.3); undo a bad one."""
+    """Classify the grasp from the tactile frame and the fingers' opening (MLP, thesis
+    §2.5.3); undo a bad one."""
 
     NAME = "verify_grasp"
     PARAMS = (
@@ -97,6 +98,12 @@ class VerifyGrasp(MotionSkill):
         ),
         Param("retract_m", "float", 0.05, "how far to retract after opening on a bad grasp", minimum=0.0),
         Param("weights", "str", "", "classifier weights (default: the shipped ones)"),
+        Param(
+            "wire",
+            "str",
+            "{terminal_pose.wire}",
+            "the grasped wire: the fingers' opening is judged against its insulation diameter",
+        ),
     )
 
     def load(self) -> None:
@@ -105,9 +112,13 @@ class VerifyGrasp(MotionSkill):
         if "weights" not in self._dynamic:  # a "{key}" path is known only at the tick
             load_classifier(self.params.get("weights") or None)
 
-    def run(self, threshold: float, retract_m: float, weights: str) -> Iterator[None]:
+    def run(self, threshold: float, retract_m: float, weights: str, wire: str) -> Iterator[None]:
         from .learning.grasp_classifier import good_probability, load_classifier, trained_threshold
 
+        diameters = self.backend.wire_diameters()
+        if wire not in diameters:
+            yield from self._undo(retract_m)
+            raise SkillFailure(f"no wire '{wire}' in the cell's wire list ({', '.join(sorted(diameters)) or 'empty'})")
         yield from self.sleep(TACTILE_SETTLE_S)
         frame = self.backend.tactile()
         # Whatever the failure, the grasp is undone, so the wire stays on its rack and a
@@ -116,18 +127,26 @@ class VerifyGrasp(MotionSkill):
         if problem:
             yield from self._undo(retract_m)
             raise SkillFailure(f"tactile sensor: {problem}, cannot verify the grasp")
-        p_good = float(good_probability(load_classifier(weights or None), frame.taxels_n)[0])
+        width_m = float(self.backend.gripper_state().width_m)
+        excess_m = width_m - diameters[wire]
+        p_good = float(good_probability(load_classifier(weights or None), frame.taxels_n, excess_m)[0])
         threshold = threshold or trained_threshold(weights or None)
         self.context.events.emit(
             "grasp.classified",
             node_path=self.node_path,
             p_good=round(p_good, 3),
             load_n=round(float(frame.taxels_n.sum()), 2),
+            width_mm=round(1000 * width_m, 2),
+            excess_mm=round(1000 * excess_m, 2),
         )
         if p_good >= threshold:
             return
         yield from self._undo(retract_m)
-        raise SkillFailure(f"bad grasp: the tactile classifier gives P(good) = {p_good:.2f} < {threshold:g}")
+        raise SkillFailure(
+            f"bad grasp: the classifier gives P(good) = {p_good:.2f} < {threshold:g}"
+            f" (pad load {frame.taxels_n.sum():.1f} N; the fingers {1000 * width_m:.2f} mm apart,"
+            f" {1000 * excess_m:+.2f} mm on {wire}'s insulation)"
+        )
 
     def _undo(self, retract_m: float) -> Iterator[None]:
         """Open first, then retract straight up, so the wire stays on its rack."""

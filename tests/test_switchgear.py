@@ -84,7 +84,14 @@ def test_a_bad_grasp_is_caught_by_touch_and_retried(tree_file, tmp_path, mode) -
     (connection,) = summary["connections"]
     assert connection["status"] == "SUCCESS" and connection["attempts"] == 2
     failures = [f for f in summary["failures"] if f["node"].endswith("verify_grasp")]
-    assert len(failures) == 1 and failures[0]["reason"].startswith("bad grasp: the tactile classifier gives P(good)")
+    assert len(failures) == 1 and failures[0]["reason"].startswith("bad grasp: the classifier gives P(good)")
+    bad, good = (e["excess_mm"] for e in events(tmp_path) if e["event"] == "grasp.classified")
+    # Short: the pads on the ferrule, the fingers stop wider than on the insulation (what
+    # the flat pad alone cannot tell); tilted: on the insulation, caught by the taxels. (On
+    # the insulation the pads and the wire overlap by up to ~0.2 mm under the grip, the
+    # contacts' penetration: the excess reads -0.2 to 0 mm.)
+    assert (bad > 0.3) if mode else (bad < 0.1)
+    assert good < 0.1
 
 
 def test_detection_miss_succeeds_with_the_remaining_views(tree_file, tmp_path) -> None:

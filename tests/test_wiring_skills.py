@@ -14,7 +14,7 @@ from sim.training.train_grasp import fit, out_of_fold_good_probability, precisio
 from skills.correct_pose import correction_about_y
 from skills.detect_terminal import view_path
 from skills.grasp import grasp_target
-from skills.learning.grasp_classifier import GraspClassifier, good_probability
+from skills.learning.grasp_classifier import GraspClassifier, features, good_probability
 from skills.perception.side_view import admissible, measure_in_gripper
 from skills.perception.terminal_frame import NoTerminal
 
@@ -87,7 +87,7 @@ def _tiny_grasps(seed: int) -> list[GraspSample]:
         good = k % 2 == 0
         taxels = np.zeros(16)
         taxels[[5, 6, 9, 10] if good else [0, 3, 12, 15]] = 0.8 + rng.uniform(0, 0.2, 4)
-        samples.append(GraspSample(taxels, good, 0.04, 0.0, "W1", "good" if good else "tilted"))
+        samples.append(GraspSample(taxels, good, 0.04, 0.0, "W1", "good" if good else "tilted", grip_width_m=0.002))
     return samples
 
 
@@ -98,14 +98,39 @@ def test_the_classifier_learns_from_tiny_data() -> None:
     figures = precision_recall_bad(model, samples, 0.5)
     assert figures["bad_grasp_precision"] == 1.0 and figures["bad_grasp_recall"] == 1.0
     assert isinstance(model, GraspClassifier)
-    assert good_probability(model, samples[0].taxels_n)[0] > 0.5
+    assert good_probability(model, samples[0].taxels_n, 0.002)[0] > 0.5
+
+
+def test_the_classifier_tells_a_grasp_on_the_ferrule_by_the_fingers_opening() -> None:
+    """The same straight line across the pad, on W1's 2.0 mm insulation or on its 2.6 mm
+    ferrule, W2's 3.5 mm or its 4.0 mm: only the opening differs, and the model learns it."""
+    rng = np.random.default_rng(3)
+    samples = []
+    for k in range(48):
+        wire, insulation, ferrule = ("W1", 0.002, 0.0026) if k % 4 < 2 else ("W2", 0.0035, 0.004)
+        good = k % 2 == 0
+        taxels = np.zeros(16)
+        taxels[[1, 5, 9, 13]] = 0.7 + rng.uniform(0, 0.1, 4)
+        width = (insulation if good else ferrule) + rng.normal(0, 5e-5)
+        samples.append(GraspSample(taxels, good, 0.04, 0.0, wire, "good" if good else "short", grip_width_m=width))
+    model, _ = fit(samples, seed=0, epochs=400)
+    figures = precision_recall_bad(model, samples, 0.5)
+    assert figures["bad_grasp_precision"] == 1.0 and figures["bad_grasp_recall"] == 1.0
+    line = samples[0].taxels_n
+    assert good_probability(model, line, 0.0)[0] > 0.5 > good_probability(model, line, 0.0006)[0]
+
+
+def test_the_classifier_refuses_a_frame_without_an_opening() -> None:
+    with pytest.raises(ValueError, match="finite opening"):
+        features(np.zeros(16), float("nan"))
+    assert features(np.zeros((3, 16)), 0.002).shape == (3, 17)
 
 
 def test_out_of_fold_scores_come_from_models_that_never_saw_the_grasp() -> None:
     samples = _tiny_grasps(1)
     # One good grasp that feels exactly like a bad one: the models that never saw it call
     # it bad, the rest stay right.
-    samples[10] = GraspSample(samples[11].taxels_n.copy(), True, 0.04, 0.0, "W1", "good")
+    samples[10] = GraspSample(samples[11].taxels_n.copy(), True, 0.04, 0.0, "W1", "good", grip_width_m=0.002)
     unseen = out_of_fold_good_probability(samples, seed=0, epochs=300)
     assert unseen.shape == (40,)
     assert unseen[10] < 0.5

@@ -211,6 +211,9 @@ class RobotBackend(Backend, Protocol):
     def named_poses(self) -> dict[str, Pose]:
         """Nominal TCP targets a tree may name (what a tree knows, never the truth)."""
 
+    def wire_diameters(self) -> dict[str, float]:
+        """Each wire's nominal insulation diameter, m (the cell's harness data)."""
+
     def reset_tactile_offsets(self) -> None:
         """Tare the tactile pad on its current load."""
 

@@ -58,6 +58,9 @@ class ScriptedBackend(NullBackend):
     def named_poses(self) -> dict[str, Pose]:
         return {"home": Pose.from_matrix(Kinematics().frame_pose(PANDA_HOME_RAD))}
 
+    def wire_diameters(self) -> dict[str, float]:
+        return {"W1": 0.002}
+
     def reset_tactile_offsets(self) -> None:
         self.calls.append(("reset_tactile_offsets", None))
 

@@ -47,7 +47,7 @@ TRAINERS = (
     ),
     Trainer(
         "grasp-classifier",
-        "self-labelled simulated grasps -> the 16-8-2 tactile MLP (thesis §2.5.3)",
+        "self-labelled simulated grasps -> the 16-8-2 MLP on the taxels and the fingers' opening (thesis §2.5.3)",
         _lazy("sim.training.train_grasp:train_grasp_classifier"),
         (
             Param("grasps", "int", 480, "grasps to collect (a quarter held out)", minimum=8),

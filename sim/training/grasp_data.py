@@ -56,6 +56,7 @@ class GraspSample:
     pad_load_n: float = float("nan")  # the pad's normal force at the side camera
     lost: bool = False  # the wire had left the fingers by then (or was never reached)
     reached: bool = True  # False: the arm could not make this approach (no grasp at all)
+    grip_width_m: float = float("nan")  # the fingers' opening once closed (their encoders)
 
 
 def _intent(rng: np.random.Generator, kind: str | None = None) -> tuple[str, float, float]:
@@ -118,12 +119,15 @@ def collect_grasp(backend_factory: Callable[[BackendConfig], Any], seed: int, ki
         backend.command_gripper(0.0, 3.0)
         robot.wait(0.6)
         taxels = backend.tactile().taxels_n.copy()
+        width = float(backend.gripper_state().width_m)
         robot.move_by([0.0, 0.0, 0.05], speed_m_s=0.1)
         robot.move_to(backend.named_poses()["inspection"].matrix())
         robot.wait(0.1)
         load = float(backend.gripper_state().force_n)
         if load < LOST_BELOW_N:
-            return GraspSample(taxels, False, float("nan"), float("nan"), wire, kind, distance, load, lost=True)
+            return GraspSample(
+                taxels, False, float("nan"), float("nan"), wire, kind, distance, load, lost=True, grip_width_m=width
+            )
         frame = backend.capture("side")
         try:
             measured = measure_in_gripper(frame, robot.tcp())
@@ -131,6 +135,6 @@ def collect_grasp(backend_factory: Callable[[BackendConfig], Any], seed: int, ki
             d, m = measured.distance_m, measured.angle_rad
         except NoTerminal:
             good, d, m = False, float("nan"), float("nan")  # nothing beyond the fingers
-        return GraspSample(taxels, bool(good), d, m, wire, kind, distance, load)
+        return GraspSample(taxels, bool(good), d, m, wire, kind, distance, load, grip_width_m=width)
     finally:
         backend.close()

@@ -1,5 +1,6 @@
 """``wiring-bt train grasp-classifier``: collect self-labelled simulated grasps, train the
-16-8-2 MLP of thesis §2.5.3, evaluate it on held-out grasps, save the weights.
+16-8-2 MLP of thesis §2.5.3 (on the 16 taxels and the fingers' opening), evaluate it on
+held-out grasps, save the weights.
 
 Deterministic for a seed: grasp k of a run is always the world of seed ``seed * 100000 + k``,
 and training fixes torch's seed, threads and algorithms.
@@ -17,7 +18,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from skills.learning.grasp_classifier import WEIGHTS, GraspClassifier, good_probability, save_classifier
+from sim.scene import load_scene_file, wire_diameters
+from skills.learning.grasp_classifier import WEIGHTS, GraspClassifier, features, good_probability, save_classifier
 
 from .cache import cache_dir, sources_digest
 from .grasp_data import GraspSample, collect_grasp
@@ -52,10 +54,23 @@ def collect_grasps(
         return list(tqdm(pool.imap(_collect, jobs), total=count, desc="grasps", disable=not progress))
 
 
+def opening_excess(samples: list[GraspSample]) -> np.ndarray:
+    """How much wider than its wire's insulation (the scene's nominal diameter) the fingers
+    stopped in each grasp, m."""
+    diameters = wire_diameters(load_scene_file("switchgear"))
+    return np.array([s.grip_width_m - diameters[s.wire] for s in samples])
+
+
+def p_good(model: GraspClassifier, samples: list[GraspSample]) -> np.ndarray:
+    """The model's P(good) of each grasp, from its taxels and opening."""
+    if not samples:
+        return np.zeros(0)
+    return good_probability(model, np.array([s.taxels_n for s in samples]), opening_excess(samples))
+
+
 def precision_recall_bad(model: GraspClassifier, samples: list[GraspSample], threshold: float) -> dict[str, float]:
     """Precision and recall of the *bad*-grasp class (the one that must be caught)."""
-    taxels = np.array([s.taxels_n for s in samples])
-    predicted_bad = good_probability(model, taxels) < threshold
+    predicted_bad = p_good(model, samples) < threshold
     actual_bad = np.array([not s.good for s in samples])
     tp = int(np.sum(predicted_bad & actual_bad))
     fp = int(np.sum(predicted_bad & ~actual_bad))
@@ -77,7 +92,7 @@ def recall_by_kind(model: GraspClassifier, samples: list[GraspSample], threshold
     for kind in sorted({s.intended for s in samples}):
         bad = [s for s in samples if s.intended == kind and not s.good]
         if bad:
-            caught = good_probability(model, np.array([s.taxels_n for s in bad])) < threshold
+            caught = p_good(model, bad) < threshold
             out[kind] = round(float(caught.mean()), 3)
     return out
 
@@ -86,7 +101,8 @@ def fit(samples: list[GraspSample], seed: int, epochs: int = EPOCHS) -> tuple[Gr
     """Train the MLP (Adam, class-weighted cross-entropy); returns it and the loss curve."""
     torch.manual_seed(seed)
     torch.use_deterministic_algorithms(True)
-    x = torch.tensor(np.array([s.taxels_n for s in samples]), dtype=torch.float32)
+    inputs = features(np.array([s.taxels_n for s in samples]), opening_excess(samples))
+    x = torch.from_numpy(inputs)
     y = torch.tensor([int(s.good) for s in samples])
     counts = torch.bincount(y, minlength=2).clamp(min=1).float()
     model = GraspClassifier()
@@ -113,7 +129,7 @@ def out_of_fold_good_probability(
         rest = [s for i, s in enumerate(samples) if i % folds != fold]
         mine = [i for i in range(len(samples)) if i % folds == fold]
         model, _ = fit(rest, seed, epochs)
-        probability[mine] = good_probability(model, np.array([samples[i].taxels_n for i in mine]))
+        probability[mine] = p_good(model, [samples[i] for i in mine])
     return probability
 
 
@@ -206,6 +222,7 @@ def _save(path: Path, samples: list[GraspSample]) -> None:
         pad_load=np.array([s.pad_load_n for s in samples]),
         lost=np.array([s.lost for s in samples]),
         reached=np.array([s.reached for s in samples]),
+        grip_width=np.array([s.grip_width_m for s in samples]),
     )
 
 
@@ -213,8 +230,10 @@ def _load(path: Path) -> list[GraspSample] | None:
     try:
         data = np.load(path)
         return [
-            GraspSample(t, bool(g), float(d), float(a), str(w), str(i), float(di), float(load), bool(lost), bool(r))
-            for t, g, d, a, w, i, di, load, lost, r in zip(
+            GraspSample(
+                t, bool(g), float(d), float(a), str(w), str(i), float(di), float(load), bool(lost), bool(r), float(gw)
+            )
+            for t, g, d, a, w, i, di, load, lost, r, gw in zip(
                 data["taxels"],
                 data["good"],
                 data["distance"],
@@ -225,6 +244,7 @@ def _load(path: Path) -> list[GraspSample] | None:
                 data["pad_load"],
                 data["lost"],
                 data["reached"],
+                data["grip_width"],
                 strict=True,
             )
         ]

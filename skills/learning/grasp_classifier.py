@@ -3,6 +3,13 @@
 Hidden layers of 16, 8 and 2 neurons (thesis §2.5.3), then two logits (bad, good). Trained
 on self-labelled simulated grasps: the label ĥ is whether the side camera sees the terminal
 inside the admissible region (:mod:`sim.training.grasp_data`).
+
+A departure from the thesis: besides the 16 taxels the MLP reads how much wider than the
+wire's insulation the fingers stopped (the gripper's encoders against the wire's nominal
+diameter). A flat 16 mm pad cannot tell a grasp on the 18 mm ferrule from one on the
+insulation: both load a straight line across it (the 16-input classifier let short grasps
+through, held-out bad-grasp recall 0.72 at precision 1.0). The ferrule is 0.5-0.6 mm
+thicker than the insulation, and the fingers stop that much wider.
 """
 
 from __future__ import annotations
@@ -19,16 +26,30 @@ from .checkpoint import load_state
 
 WEIGHTS = Path(__file__).resolve().parent / "weights" / "grasp_classifier.pt"
 TAXEL_SCALE_N = 3.0  # inputs are taxel loads / 3 N: a 3 N grasp spreads to O(1) values
+# The opening's excess over the insulation enters in mm: ~0 on the insulation, 0.5-0.6 on a
+# ferrule of the cell's wires.
+EXCESS_SCALE_M = 0.001
+INPUTS = 17  # 16 taxels, the opening's excess
+
+
+def features(taxels_n: np.ndarray, excess_m: np.ndarray | float) -> np.ndarray:
+    """(N, 17) classifier inputs from (16,) or (N, 16) taxel frames and the opening's
+    excess(es) over the wire's insulation diameter, m."""
+    taxels = np.atleast_2d(np.asarray(taxels_n, dtype=np.float32))
+    excess = np.broadcast_to(np.asarray(excess_m, dtype=np.float32).reshape(-1), (len(taxels),))
+    if taxels.shape[1] != 16 or not np.all(np.isfinite(excess)):
+        raise ValueError(f"grasp classifier: need 16 taxels and a finite opening, got {taxels.shape}, {excess}")
+    return np.column_stack([taxels, excess])
 
 
 class GraspClassifier(nn.Module):
-    """16 taxels -> 16 -> 8 -> 2 -> (bad, good) logits; tanh units (a 2-unit ReLU layer dies
-    easily on 200 samples)."""
+    """16 taxels and the opening's excess -> 16 -> 8 -> 2 -> (bad, good) logits; tanh units (a 2-unit
+    ReLU layer dies easily on 200 samples)."""
 
     def __init__(self) -> None:
         super().__init__()
         self.layers = nn.Sequential(
-            nn.Linear(16, 16),
+            nn.Linear(INPUTS, 16),
             nn.Tanh(),
             nn.Linear(16, 8),
             nn.Tanh(),
@@ -37,15 +58,18 @@ class GraspClassifier(nn.Module):
             nn.Linear(2, 2),
         )
 
-    def forward(self, taxels_n: torch.Tensor) -> torch.Tensor:
-        return self.layers(taxels_n / TAXEL_SCALE_N)
+    def forward(self, inputs: torch.Tensor) -> torch.Tensor:
+        """(N, 17) :func:`features` -> (N, 2) logits."""
+        taxels = inputs[:, :16] / TAXEL_SCALE_N
+        excess = inputs[:, 16:] / EXCESS_SCALE_M
+        return self.layers(torch.cat([taxels, excess], dim=1))
 
 
-def good_probability(model: GraspClassifier, taxels_n: np.ndarray) -> np.ndarray:
-    """P(good grasp) for (16,) or (N, 16) taxel frames."""
-    batch = np.atleast_2d(np.asarray(taxels_n, dtype=np.float32))
+def good_probability(model: GraspClassifier, taxels_n: np.ndarray, excess_m: np.ndarray | float) -> np.ndarray:
+    """P(good grasp) for (16,) or (N, 16) taxel frames and how much wider than the wire's
+    insulation the fingers stopped, m."""
     with torch.no_grad():
-        logits = model(torch.from_numpy(batch))
+        logits = model(torch.from_numpy(features(taxels_n, excess_m)))
         return torch.softmax(logits, dim=1)[:, 1].numpy()
 
 
