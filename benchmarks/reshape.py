@@ -48,10 +48,8 @@ def episode(job: tuple[int, str]) -> dict:
     import torch
 
     from sim.training.reshape_env import ReshapeEnv
-    from skills.base import SkillFailure
     from skills.learning.reshape_dqn import best_cell, load_dqn
     from skills.reshape import drop_failure, expert_cell, random_cell
-    from wiring_bt.motion.kinematics import Unreachable
 
     torch.set_num_threads(1)
     i, policy = job
@@ -75,14 +73,10 @@ def episode(job: tuple[int, str]) -> dict:
                 cell = expert_cell(s, observation.view, env.target, observation.view.mask.shape)
             else:
                 cell = random_cell(s, rng)
-            try:
-                after, _, void = env.step(observation, cell)
-            except (SkillFailure, Unreachable) as exc:  # the arm could not even park: the episode ends there
-                failure, lost = str(exc), True
-                break
+            after, _, void = env.step(observation, cell)
             voids += int(void)
-            if after is None:
-                lost = True
+            if after is None:  # the rope left the view, or the arm could not even park
+                failure, lost = env.stopped, True
                 break
             if not void:  # the skill's check of a drop, on the same masks and action
                 reason = drop_failure(observation.view.mask, after.view.mask, env.last_action)

@@ -314,10 +314,9 @@ def plan_action(cell: tuple[int, int], view: RopeView, target: Target) -> Action
     centre = cell_centre(cell, shape)
     pool = inside or range(len(points))
     k = min(pool, key=lambda i: float(np.linalg.norm(points[i] - centre)))
-    h, w = shape
-    rows, cols = view.grid.shape
-    r0, r1 = int(cell[0] * h / rows), int((cell[0] + 1) * h / rows)
-    c0, c1 = int(cell[1] * w / cols), int((cell[1] + 1) * w / cols)
+    r_edges, c_edges = cell_edges(shape, *view.grid.shape)  # the cell's window, as M_g cuts it
+    r0, r1 = r_edges[cell[0]], r_edges[cell[0] + 1]
+    c0, c1 = c_edges[cell[1]], c_edges[cell[1] + 1]
     ys, xs = np.nonzero(view.mask[r0:r1, c0:c1])
     along = view.path.tangent(k)
     direction = along

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from sim.training.reshape_env import K_REWARD, reward
+from sim.training.reshape_env import K_REWARD, Observation, ReshapeEnv, reward
 from sim.training.train_reshape import (
     GAMMA,
     MARGIN,
@@ -20,6 +20,7 @@ from sim.training.train_reshape import (
     margin_loss,
     mirrored,
 )
+from skills.base import SkillFailure
 from skills.learning.reshape_dqn import ReshapeDQN, best_cell, q_values, valid_cells
 
 
@@ -141,3 +142,18 @@ def test_the_dqn_training_command_reproduces_its_weights(tmp_path) -> None:
         runs.append(torch.load(out))
     for key, value in runs[0].items():
         assert torch.equal(value, runs[1][key]), key
+
+
+def test_a_world_whose_arm_cannot_park_to_look_ends_the_step_as_lost_with_the_reason() -> None:
+    # The catch the benchmark and the trainer's workers each had: the environment's step.
+    env = ReshapeEnv.__new__(ReshapeEnv)  # no world: only the step's bookkeeping runs
+    env.refused, env.steps, env.stopped = set(), 0, None
+
+    def observe() -> Observation:
+        raise SkillFailure("collision on the way to park: 12.0 N")
+
+    env.observe = observe
+    empty = Observation(np.zeros((10, 16)), 0.0, None)  # a void cell: nothing is picked
+    after, r, void = env.step(empty, (0, 0))
+    assert after is None and r == 0.0 and void
+    assert env.stopped == "collision on the way to park: 12.0 N" and env.steps == 1

@@ -35,6 +35,7 @@ from skills.reshape_shapes import shape_points
 from wiring_bt.backend import BackendConfig
 from wiring_bt.drive import Driver
 from wiring_bt.faults import FaultPlan, parse_fault
+from wiring_bt.motion.kinematics import Unreachable
 
 K_REWARD = 10.0  # k of eq. 5.3
 
@@ -76,6 +77,7 @@ class ReshapeEnv:
         self.steps = 0
         self.last_failure: str | None = None
         self.last_action: Action | None = None  # the last step's pick-and-drop, None if void
+        self.stopped: str | None = None  # why the world cannot go on (the arm could not park)
         self.refused: set[tuple[int, int]] = set()
 
     def set_target(self, target: tuple[str, float]) -> None:
@@ -112,7 +114,9 @@ class ReshapeEnv:
 
     def step(self, observation: Observation, cell: tuple[int, int]) -> tuple[Observation | None, float, bool]:
         """Grasp in ``cell``, drop on the projection; the next observation (None if the
-        rope is lost from view), the reward (eq. 5.3) and whether the grasp was void."""
+        rope is lost from view, or if the arm could not park to look: then ``stopped``
+        says why and the grasp counts as void), the reward (eq. 5.3) and whether the grasp
+        was void."""
         void = observation.s[cell] < 2
         self.last_failure = None
         self.last_action = None
@@ -135,5 +139,8 @@ class ReshapeEnv:
             after = self.observe()
         except NoRope:
             return None, 0.0, void
+        except (SkillFailure, Unreachable) as exc:  # the arm could not even park: a lost world
+            self.stopped = str(exc)
+            return None, 0.0, True
         self.refused = refused_after(self.refused, cell, observation.s, after.s)
         return after, reward(observation.q, after.q, void), void

@@ -163,10 +163,8 @@ def learn(model: ReshapeDQN, target_net: ReshapeDQN, optimiser: Any, replay: Ran
 
 # -- the worlds, in worker processes --------------------------------------------------------
 def _worker(connection: Any, seeds: list[int]) -> None:
-    from skills.base import SkillFailure
     from skills.perception.rope import NoRope
     from skills.reshape import expert_cell
-    from wiring_bt.motion.kinematics import Unreachable
 
     from .reshape_env import ReshapeEnv
 
@@ -204,10 +202,7 @@ def _worker(connection: Any, seeds: list[int]) -> None:
         elif command == "act":  # argument: a cell, or None for the expert's choice
             choosable = env.choosable(observation.s)
             cell = argument or expert_cell(choosable, observation.view, env.target, observation.view.mask.shape)
-            try:
-                after, r, void = env.step(observation, cell)
-            except (SkillFailure, Unreachable):  # the arm cannot even park: a lost world, as a lost rope
-                after, r, void = None, 0.0, True
+            after, r, void = env.step(observation, cell)  # None: a lost rope or a lost world
             if after is not None:
                 observation = after
             answer = None if after is None else (after.s, after.q, after.view.loops, env.choosable(after.s))
