@@ -9,7 +9,9 @@ wire's insulation the fingers stopped (the gripper's encoders against the wire's
 diameter). A flat 16 mm pad cannot tell a grasp on the 18 mm ferrule from one on the
 insulation: both load a straight line across it (the 16-input classifier let short grasps
 through, held-out bad-grasp recall 0.72 at precision 1.0). The ferrule is 0.5-0.6 mm
-thicker than the insulation, and the fingers stop that much wider.
+thicker than the insulation: over 460 simulated grasps the fingers stopped 0.35-0.62 mm
+wider than the insulation with a pad on the ferrule, -0.19 to +0.03 mm on the insulation
+alone (the pads and the wire overlap a little under the grip).
 """
 
 from __future__ import annotations
@@ -26,8 +28,8 @@ from .checkpoint import load_state
 
 WEIGHTS = Path(__file__).resolve().parent / "weights" / "grasp_classifier.pt"
 TAXEL_SCALE_N = 3.0  # inputs are taxel loads / 3 N: a 3 N grasp spreads to O(1) values
-# The opening's excess over the insulation enters in mm: ~0 on the insulation, 0.5-0.6 on a
-# ferrule of the cell's wires.
+# The opening's excess over the insulation enters in mm: about 0 on the insulation, 0.35 and
+# more with a pad on the ferrule.
 EXCESS_SCALE_M = 0.001
 INPUTS = 17  # 16 taxels, the opening's excess
 
@@ -43,8 +45,8 @@ def features(taxels_n: np.ndarray, excess_m: np.ndarray | float) -> np.ndarray:
 
 
 class GraspClassifier(nn.Module):
-    """16 taxels and the opening's excess -> 16 -> 8 -> 2 -> (bad, good) logits; tanh units (a 2-unit
-    ReLU layer dies easily on 200 samples)."""
+    """16 taxels and the opening's excess -> 16 -> 8 -> 2 -> (bad, good) logits; tanh units
+    (a 2-unit ReLU layer dies easily on 200 samples)."""
 
     def __init__(self) -> None:
         super().__init__()
