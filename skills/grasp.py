@@ -83,8 +83,7 @@ class GraspWire(MotionSkill, GripperSkill):
 
 
 class VerifyGrasp(MotionSkill):
-    """Classify the grasp from the tactile frame and the fingers' opening (MLP, thesis
-    §2.5.3); undo a bad one."""
+    """Classify the grasp by touch and the fingers' opening (MLP, §2.5.3); undo a bad one."""
 
     NAME = "verify_grasp"
     PARAMS = (
