@@ -82,9 +82,9 @@ TRAINERS = (
         "self-labelled randomised top-camera renders -> the rope U-Net whose mask reshaping reads (ch. 5-6)",
         _lazy("sim.training.train_rope:train_rope_segmenter"),
         (
-            Param("renders", "int", 800, "renders to make (a quarter held out)", minimum=8),
+            Param("renders", "int", 400, "renders to make (a quarter held out)", minimum=8),
             Param("seed", "int", 0, "seed of the scenes and of training", minimum=0),
-            Param("steps", "int", 2500, "training steps (batches of 16 crops)", minimum=1),
+            Param("steps", "int", 1500, "training steps (batches of 16 crops)", minimum=1),
             Param("out", "str", "", "weights file (default: the shipped rope_segmenter.pt)"),
             Param("workers", "int", 2, "processes rendering", minimum=1),
         ),

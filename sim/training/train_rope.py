@@ -22,12 +22,12 @@ from skills.learning.rope_segmenter import WEIGHTS, RopeSegmenter, iou, rope_mas
 from .cache import cache_dir, sources_digest
 from .rope_data import RopeRender, render_rope
 
-RENDERS = 800
+RENDERS = 400
 HELD_OUT_SHARE = 0.25
-STEPS = 2500
+STEPS = 1500
 BATCH = 16
 CROP_PX = 96
-ROPE_CROP_SHARE = 0.5  # crops centred on a rope pixel; the rest anywhere (clutter, tape, weaves)
+ROPE_CROP_SHARE = 0.7  # crops centred on a rope pixel; the rest anywhere (clutter, tape)
 NOMINAL_ROPE_RGB = np.array([0.90, 0.45, 0.10]) * 255  # sim/scenes/reshape.yaml's colour
 
 
