@@ -41,7 +41,7 @@ from .faults import APPROACH_LIFT_M, ApproachError, FaultEffects, check_plan
 from .grasp import SNAG_MIN_SPEED_M_S, Grasp, apply_snag, held_link, set_pad_friction
 from .obstacle import Obstacle
 from .poses import link_com_pose, matrix
-from .scene import BLOCK_WALL_M, Draw, Scene, build_scene, load_scene_file, rot_x, transform
+from .scene import BLOCK_WALL_M, Draw, Scene, build_scene, load_scene_file, rot_x, transform, wire_diameters
 from .tactile import PadContact, TactileSensor, TactileSpec, line_contacts
 from .terminal import Clamp, ClampSpec
 from .truth import grasp_and_ferrule, true_grasp_pose, wire_ends
@@ -770,8 +770,7 @@ class PyBulletBackend:
 
     def wire_diameters(self) -> dict[str, float]:
         """Each wire's insulation diameter, m, from the scene file."""
-        assert self.scene is not None
-        return {name: slot.spec.diameter_m for name, slot in self.scene.wires.items()}
+        return wire_diameters(self.scene_config)
 
     def cell_model(self) -> list[CellBody]:
         """The cell's static bodies as the cell model knows them (DESIGN §5): the table, the

@@ -190,13 +190,13 @@ class EventLog:
             row.update(status=fields.get("status"), attempts=tries, failure_reason=fields.get("reason"))
             # What the item's skills measured, its tries per stage and its robot time belong
             # to the item that ran; an item skipped after it has none of them.
-            stages = self._tries.get(path, {}) if tried else {}
-            if stages:  # tries per retry below the loop, by the retry's name
-                row["attempts_by_stage"] = {stage.rsplit("/", 1)[-1]: n for stage, n in stages.items()}
             if tried:
+                stages = self._tries.get(path, {})
+                if stages:  # tries per retry below the loop, by the retry's name
+                    row["attempts_by_stage"] = {stage.rsplit("/", 1)[-1]: n for stage, n in stages.items()}
                 row.update(self._rows.get(path, {}))
-            if tried and path in self._item_started:
-                row["robot_s"] = round(self.clock.now_s - self._item_started[path], 3)
+                if path in self._item_started:
+                    row["robot_s"] = round(self.clock.now_s - self._item_started[path], 3)
             self.tables.setdefault(str(fields["report"]), []).append(row)
 
     def _add_to_row(self, path: str, figures: Mapping[str, Any]) -> None:

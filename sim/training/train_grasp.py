@@ -8,6 +8,7 @@ and training fixes torch's seed, threads and algorithms.
 
 from __future__ import annotations
 
+import functools
 import json
 import multiprocessing
 import time
@@ -54,10 +55,16 @@ def collect_grasps(
         return list(tqdm(pool.imap(_collect, jobs), total=count, desc="grasps", disable=not progress))
 
 
+@functools.cache
+def _switchgear_diameters() -> dict[str, float]:
+    """The grasps' wires' nominal diameters (the cell they are collected in), read once."""
+    return wire_diameters(load_scene_file("switchgear"))
+
+
 def opening_excess(samples: list[GraspSample]) -> np.ndarray:
     """How much wider than its wire's insulation (the scene's nominal diameter) the fingers
     stopped in each grasp, m."""
-    diameters = wire_diameters(load_scene_file("switchgear"))
+    diameters = _switchgear_diameters()
     return np.array([s.grip_width_m - diameters[s.wire] for s in samples])
 
 
