@@ -67,6 +67,9 @@ def episode(job: tuple[int, str]) -> dict:
             if observation.q > GOAL:
                 break
             s = env.choosable(observation.s)
+            if not (s >= 2).any():  # every rope cell's last step changed nothing (the skill fails so)
+                failure = "no part of the rope left to grasp"
+                break
             if policy == "dqn":
                 cell = best_cell(dqn, s)
             elif policy == "expert":

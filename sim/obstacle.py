@@ -1,7 +1,8 @@
 """``--inject collision``: a hand reaching into the cell, into the arm's path (DESIGN §8).
 
 A real body, not a flag: a static box the size of a hand (8 × 8 × 8 cm) that the arm
-really hits. It appears once per connection (once per try with ``attempt=``) in the phase
+really hits. It appears once per connection (once per try with ``attempt=``; once per run on
+the reshape scene, whose fingers carry the rope) in the phase
 the fault names: ``transport`` while the fingers hold a wire, ``approach`` while the hand moves to a
 wire it has not grasped yet, ``retreat`` while it moves away from one it let go. Once the
 hand has travelled :data:`TRIGGER_M` in that phase, the box is put where the hand will be

@@ -642,6 +642,15 @@ def rope_spec(config: dict[str, Any]) -> WireSpec:
     inertia ×10 drapes as a rope, keeps a dropped shape, and neither explodes (×1 did) nor
     creeps (×1000 with a lower cap did). No plastic set: its rest shape stays straight, and
     the table's friction holds whatever shape it is dropped in.
+
+    Corner cut: a finger coming down on the rope presses it into the table (a 0.5 g segment
+    squeezed between a finger the arm drives and the static table is more than 50 solver
+    iterations resolve: it sank its whole 5 mm at 4 N at the wrist, under the contact
+    monitor's limit). Tried and left: a contact stiffness on the rope's links (1e5-1e7 N/m)
+    stopped such a finger as a collision, but let the pads squeeze a grasped rope out (world
+    7000013's first grasp: the fingers closed to 0.6 mm and flung it) and made contacts of a
+    held rope with the table trip the monitor. tests/test_rope.py holds the consequence: the
+    step closes on nothing, and the rope ends on the table near where it lay.
     """
     return WireSpec(
         name="rope",

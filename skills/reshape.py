@@ -455,7 +455,8 @@ def pick_and_drop(
 
     Raises:
         SkillFailure: the fingers closed on nothing (after opening and rising again: a void
-            grasp leaves the arm clear), a planned path collides, or a contact stopped it.
+            grasp leaves the arm clear), a planned path collides, or a contact stopped it;
+            a failure with the rope in the fingers opens them first.
     """
     from wiring_bt.motion.kinematics import Unreachable
 
@@ -469,6 +470,7 @@ def pick_and_drop(
     def move(handle: Any) -> Iterator[None]:
         yield from follow_handle(handle, f"{what} ({phase})")
 
+    holding = False
     try:
         hands.backend.command_gripper(width_m, 20.0)
         yield from move(motion.move_to_pose(above))
@@ -476,10 +478,12 @@ def pick_and_drop(
             phase = "descending to grasp"
             yield from move(_straight(motion, grasp, 0.05))
             hands.backend.command_gripper(0.0, force_n)
+            holding = True
             yield from fingers_stopped(hands.backend, hands.now_s)
             width = hands.backend.gripper_state().width_m
             phase = "lifting"
             if width < CLOSED_ON_NOTHING_M:
+                holding = False
                 hands.backend.command_gripper(width_m, 20.0)
                 yield from fingers_stopped(hands.backend, hands.now_s)
                 yield from move(_straight(motion, above, 0.1))
@@ -491,11 +495,22 @@ def pick_and_drop(
             phase = "descending to drop"
             yield from move(_straight(motion, release, DROP_SPEED_M_S))
             hands.backend.command_gripper(width_m, 20.0)
+            holding = False
             yield from fingers_stopped(hands.backend, hands.now_s)
             phase = "rising"
             yield from move(_straight(motion, over, 0.1))
-    except Unreachable as exc:
-        raise SkillFailure(f"cannot reach the rope there ({phase}): {exc.reason}") from None
+    except (SkillFailure, Unreachable) as exc:
+        failure = f"cannot reach the rope there ({phase}): {exc.reason}" if isinstance(exc, Unreachable) else str(exc)
+        if holding:
+            # Stopped (a contact, a path refused) with the rope in the fingers: let go of it
+            # where the arm stands, so that whatever moves the arm next (the park, the next
+            # step) does not drag the rope along. Two worlds of the benchmark (7000011 and
+            # 7000013) parked with it held after a contact stop: the rope was hauled off the
+            # table and lost.
+            hands.backend.command_gripper(width_m, 20.0)
+            yield from fingers_stopped(hands.backend, hands.now_s)
+            failure += "; let go of the rope where the arm stopped"
+        raise SkillFailure(failure) from None
 
 
 ARRIVED_PX = 15.0  # rope within this of the release point arrived there (~2.4 cm: spring-back)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from wiring_bt.errors import UserError
-from wiring_bt.faults import FAULTS, Scope, parse_fault, parse_plan
+from wiring_bt.faults import FAULTS, FaultPlan, Scope, parse_fault, parse_plan
 
 DESIGN_FAULTS = {
     "bad_grasp",
@@ -77,3 +77,13 @@ def test_bad_fault_specs_name_what_is_wrong(spec: str, message: str) -> None:
     with pytest.raises(UserError) as info:
         parse_fault(spec)
     assert message in str(info.value)
+
+
+def test_a_hand_in_the_arm_s_path_applies_to_the_reshape_scene_and_a_wire_fault_does_not() -> None:
+    from sim.faults import check_plan
+    from sim.scene import load_scene_file
+
+    reshape = load_scene_file("reshape")
+    check_plan(FaultPlan([parse_fault("collision")]), reshape)  # the fingers carry the rope
+    with pytest.raises(UserError, match=r"scene 'reshape' has no wires or terminals: cannot apply bad_grasp"):
+        check_plan(FaultPlan([parse_fault("bad_grasp")]), reshape)

@@ -67,6 +67,25 @@ def test_rope_tangle_is_seen_as_a_loop_and_pulled_out_of_it(tree_file, tmp_path)
         assert untangled <= summary["reshape"]["untangle_steps"]
 
 
+@pytest.mark.slow  # ~30 s: two pick-and-drops
+def test_a_hand_in_the_arm_s_path_stops_a_pick_and_drop_and_the_rope_is_let_go(tree_file, tmp_path) -> None:
+    # --inject collision on the reshape scene: a hand reaches into the arm's path while
+    # the fingers hold the rope. The contact monitor stops the arm, the fingers open there
+    # (the rope is not dragged off the table by the park), and the skill goes on.
+    path = tree_file(ONE_STEP.format(seed=3, target="arc120", steps=2))
+    run_cli("run", str(path), "--inject", "collision", "--out", str(tmp_path / "run"), timeout=600)
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    events = _events(tmp_path / "run")
+    acts = [e["what"] for e in events if e["event"] == "fault.acted"]
+    assert any(what.startswith("the arm hit the obstacle") for what in acts), acts
+    void = [e for e in events if e["event"] == "reshape.void"]
+    assert void and void[0]["reason"].startswith("collision during reshape_rope"), void
+    assert void[0]["reason"].endswith("let go of the rope where the arm stopped")
+    steps = [e for e in events if e["event"] == "reshape.step"]
+    assert [e["step"] for e in steps] == [0, 1, 2]  # the rope was seen after the stop and used again
+    assert summary["reshape"]["lost_steps"] >= 1
+
+
 def test_the_reshape_tree_is_valid_and_names_its_target() -> None:
     result = run_cli("validate", str(REPO / "trees" / "reshape.yaml"))
     assert result.returncode == 0, result.stdout + result.stderr

@@ -539,3 +539,69 @@ def test_a_lift_too_fast_for_a_joint_goes_straight_up_slower_and_leaves_the_tabl
         assert after.q > observation.q
     finally:
         env.close()
+
+
+@pytest.mark.slow  # ~30 s: one world, one pick-and-drop
+def test_a_contact_stop_with_the_rope_in_the_fingers_lets_go_before_the_arm_moves_on() -> None:
+    """Stopped with the rope held, the arm used to park with it and haul it off the table
+    (benchmark worlds 7000011 and 7000013: the rope lost 27 m above the table and 3.5 m
+    under it). A hand reaching into the arm's path while the fingers hold the rope
+    (``--inject collision``) stops the pick-and-drop: the fingers open where the arm
+    stopped, and the rope lies on the table, in view and at rest, when the arm has parked."""
+    from sim.training.reshape_env import ReshapeEnv
+    from skills.reshape import expert_cell
+
+    env = ReshapeEnv(3, ("arc120", 0.0), faults=("collision",))
+    try:
+        observation = env.observe()
+        cell = expert_cell(observation.s, observation.view, env.target, observation.view.mask.shape)
+        after, _, void = env.step(observation, cell)
+        assert void and env.last_failure is not None
+        assert env.last_failure.startswith("collision during pick_and_drop"), env.last_failure
+        assert env.last_failure.endswith("let go of the rope where the arm stopped")
+        backend = env.driver.backend
+        acts = [fields["what"] for _, fields in backend.effects.take_events()]
+        assert any(what.startswith("the arm hit the obstacle") for what in acts), acts  # the fault acted
+        assert backend.grasped_wire is None
+        points = backend.scene.rope.centreline()
+        assert points[:, 2].min() > 0.0 and points[:, 2].max() < 0.01  # on the table, none above or under it
+        assert backend.scene.rope.max_speed_m_s() < 0.05
+        assert after is not None and after.view.mask.sum() > 100  # in view
+    finally:
+        env.close()
+
+
+@pytest.mark.slow  # ~20 s: one world, one descent
+def test_a_finger_landing_on_the_rope_leaves_it_on_the_table_where_it_lay() -> None:
+    """Simulator corner (sim.scene.rope_spec): a finger that comes down on the rope presses
+    it into the table instead of being stopped by it. Bullet's solver does not resolve a
+    0.5 g segment squeezed between a finger the arm drives and the static table: it sank
+    its whole 5 mm at 4 N at the wrist, under the contact monitor's 10 N, where a real rope
+    would stop the finger or roll aside. What holds: the step fails (nothing grasped, or a
+    contact), and the rope is back on the table, at rest, within 2 cm of where it lay."""
+    from sim.training.reshape_env import ReshapeEnv
+    from skills.reshape import GRASP_Z_M, pick_and_drop, tcp_over
+    from skills.reshape_shapes import TARGET_SHAPES
+    from wiring_bt.leaf import SkillFailure
+
+    env = ReshapeEnv(7000001, TARGET_SHAPES[1])
+    try:
+        env.observe()
+        rope = env.driver.backend.scene.rope
+        before = rope.centreline()
+        along = before[17, :2] - before[15, :2]
+        along /= np.linalg.norm(along)
+        across = np.array([-along[1], along[0]])
+        finger_on_rope = before[16, :2] + 0.015 * across  # the fingers 30 mm apart: one lands on it
+        grasp = tcp_over(finger_on_rope, along, GRASP_Z_M)
+        release = tcp_over(finger_on_rope + np.array([0.0, 0.08]), along, GRASP_Z_M)
+        with pytest.raises(SkillFailure, match=r"nothing grasped|collision"):
+            env._run(pick_and_drop(env.hands, grasp, release))
+        env.driver.motion.stop()
+        env.driver.wait(1.0)
+        after = rope.centreline()
+        assert after[:, 2].min() > 0.0 and after[:, 2].max() < 0.01  # on the table
+        assert np.linalg.norm(after - before, axis=1).max() < 0.02  # near where it lay (measured: 14 mm at an end)
+        assert rope.max_speed_m_s() < 0.05
+    finally:
+        env.close()

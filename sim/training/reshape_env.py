@@ -60,14 +60,14 @@ class Observation:
 class ReshapeEnv:
     """One reshape world of seed ``seed`` with a target shape; ``step`` does a pick-and-drop."""
 
-    def __init__(self, seed: int, target: tuple[str, float], tangled: bool = False, segmenter: Any = None):
+    def __init__(self, seed: int, target: tuple[str, float], faults: tuple[str, ...] = (), segmenter: Any = None):
         from sim.backend import PyBulletBackend
         from skills.learning.rope_segmenter import load_segmenter, rope_mask
 
         model = segmenter or load_segmenter()
         self.segment = lambda image: rope_mask(model, image)
         backend = PyBulletBackend(BackendConfig(kind="pybullet", scene="reshape", seed=seed))
-        backend.start(FaultPlan([parse_fault("rope_tangle")] if tangled else []))
+        backend.start(FaultPlan([parse_fault(f) for f in faults]))  # as --inject gives them
         self.driver = Driver(backend, guarded=True)
         self.hands = Hands(backend, self.driver.motion, lambda: self.driver.time_s)
         self._run(park(self.hands, np.array(PARK_RAD), "reshape"))
