@@ -14,8 +14,13 @@ but did not arrive), beside the grasps the gripper's width called void.
 
     python benchmarks/reshape.py [--scenarios 30] [--workers 2] [--policies dqn,expert,random]
 
+Each frame's q is also computed from the rope's true pixels in the same render (the
+segmentation buffer, for judging only): ``*_true`` counts an episode only where the rope
+really lay at q > 0.9 when the policy stopped, and ``q_abs_error_mean`` is the perceived
+q's mean error.
+
 Last line: {"dqn_lt12": ..., "dqn_lt18": ..., "expert_lt12": ..., "random_lt12": ...,
-"mask_iou": ..., "scenarios": 30, ...}
+"mask_iou": ..., "scenarios": 30, "dqn_lt12_true": ..., ...}
 """
 
 from __future__ import annotations
@@ -55,14 +60,16 @@ def episode(job: tuple[int, str]) -> dict:
     i, policy = job
     seed, target = scenario(i)
     rng = np.random.default_rng([seed, 0xBE9C])
-    env = ReshapeEnv(seed, target)
+    env = ReshapeEnv(seed, target, truth=True)
     dqn = load_dqn() if policy == "dqn" else None
     overlaps, voids, lost = [], 0, False
+    true_overlaps: list[float | None] = []  # the same frames' q of the rope's true pixels
     unmoved, slipped = 0, 0  # drops the masks before and after call void, or a slip
     failure = None
     try:
         observation = env.observe()
         overlaps.append(observation.q)
+        true_overlaps.append(env.true_overlap(observation))
         for _ in range(RANDOM_STEPS if policy == "random" else MAX_STEPS):
             if observation.q > GOAL:
                 break
@@ -87,6 +94,7 @@ def episode(job: tuple[int, str]) -> dict:
                 slipped += int(reason is not None and "slipped" in reason)
             observation = after
             overlaps.append(observation.q)
+            true_overlaps.append(env.true_overlap(observation))
     finally:
         env.close()
     reached = next((k for k, q in enumerate(overlaps) if q > GOAL), None)
@@ -97,6 +105,9 @@ def episode(job: tuple[int, str]) -> dict:
         "policy": policy,
         "steps_to_goal": reached,
         "overlaps": [round(q, 3) for q in overlaps],
+        "true_overlaps": [None if q is None else round(q, 3) for q in true_overlaps],
+        # The skill stops where it sees q > 0.9: was the rope really there (its true q)?
+        "true_at_goal": None if reached is None else true_overlaps[reached],
         "void_grasps": voids,
         "mask_unmoved": unmoved,
         "mask_slipped": slipped,
@@ -125,6 +136,12 @@ def mask_iou(renders: int) -> tuple[float, float]:
         except NoRope:
             used.append(0.0)
     return float(np.mean(raw)), float(np.mean(used))
+
+
+def _truly(row: dict) -> bool:
+    """The episode stopped at q > GOAL and the rope's true q there was above it as well."""
+    truth = row.get("true_at_goal")
+    return row["steps_to_goal"] is not None and truth is not None and truth > GOAL
 
 
 def main() -> None:
@@ -170,21 +187,31 @@ def main() -> None:
                         stream.write(json.dumps(row) + "\n")
     iou, iou_used = mask_iou(args.renders)
     figures: dict = {}
-    print(f"{'policy':<8} {'<12':>6} {'<18':>6} {'median steps':>13} {'median final q':>15}")
+    print(
+        f"{'policy':<8} {'<12':>6} {'<18':>6} {'true <12':>9} {'true <18':>9} "
+        f"{'median steps':>13} {'median final q':>15}"
+    )
     for policy in policies:
         mine = [r for r in rows if r["policy"] == policy]
         steps = [r["steps_to_goal"] for r in mine]
         lt12 = sum(1 for s in steps if s is not None and s < 12) / len(mine)
         lt18 = sum(1 for s in steps if s is not None and s < 18) / len(mine) if policy != "random" else None
+        # Reached as seen and as it was: the rope's true q > 0.9 too where the policy stopped.
+        true_lt12 = sum(1 for r in mine if _truly(r) and r["steps_to_goal"] < 12) / len(mine)
+        true_lt18 = sum(1 for r in mine if _truly(r) and r["steps_to_goal"] < 18) / len(mine)
         reached = [s for s in steps if s is not None]
         median_steps = statistics.median(reached) if reached else None
         final = statistics.median(r["overlaps"][-1] for r in mine)
         print(
-            f"{policy:<8} {lt12:>6.3f} {'-' if lt18 is None else f'{lt18:.3f}':>6} {median_steps!s:>13} {final:>15.3f}"
+            f"{policy:<8} {lt12:>6.3f} {'-' if lt18 is None else f'{lt18:.3f}':>6} {true_lt12:>9.3f} "
+            f"{'-' if lt18 is None else f'{true_lt18:.3f}':>9} {median_steps!s:>13} {final:>15.3f}"
         )
         figures[f"{policy}_lt12"] = round(lt12, 3)
         if lt18 is not None:
             figures[f"{policy}_lt18"] = round(lt18, 3)
+        figures[f"{policy}_lt12_true"] = round(true_lt12, 3)
+        if lt18 is not None:
+            figures[f"{policy}_lt18_true"] = round(true_lt18, 3)
         figures[f"{policy}_median_steps"] = median_steps
         figures[f"{policy}_scenarios"] = len(mine)
         figures[f"{policy}_void_grasps"] = sum(r["void_grasps"] for r in mine)
@@ -194,6 +221,15 @@ def main() -> None:
         if r["steps_to_goal"] is None:
             print(f"  not reached: scenario {r['scenario']} ({r['target']}, seed {r['seed']}) {r['policy']}: "
                   f"q {r['overlaps'][0]} -> {r['overlaps'][-1]}{' (rope lost)' if r['lost'] else ''}")  # fmt: skip
+    errors = [
+        abs(seen - true)
+        for r in rows
+        for seen, true in zip(r["overlaps"], r.get("true_overlaps", []), strict=False)
+        if true is not None
+    ]
+    if errors:
+        figures["q_abs_error_mean"] = round(float(np.mean(errors)), 4)
+        print(f"perceived q against the rope's true q over {len(errors)} frames: mean |error| {np.mean(errors):.3f}")
     print(f"segmenter IoU on {args.renders} held-out renders: {iou:.3f} ({iou_used:.3f} with strays dropped)")
     figures.update(
         mask_iou=round(iou, 4),

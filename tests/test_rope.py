@@ -605,3 +605,22 @@ def test_a_finger_landing_on_the_rope_leaves_it_on_the_table_where_it_lay() -> N
         assert rope.max_speed_m_s() < 0.05
     finally:
         env.close()
+
+
+def test_an_episode_can_be_judged_by_the_rope_s_true_pixels_in_the_same_frame() -> None:
+    # benchmarks/reshape.py's *_true figures: the same render's segmentation buffer gives
+    # the grid of the rope's true pixels beside the segmenter's; never the policy's input.
+    from sim.training.reshape_env import ReshapeEnv
+
+    env = ReshapeEnv(3, ("arc120", 0.0), truth=True)
+    try:
+        observation = env.observe()
+        assert observation.truth_grid is not None and observation.truth_grid.sum() >= 5
+        agree = (observation.truth_grid == observation.view.grid).mean()
+        assert agree > 0.95  # the segmenter sees the rope where it is (world 3)
+        assert env.true_overlap(observation) == pytest.approx(observation.q, abs=0.1)
+        assert env.rescore(observation).truth_grid is observation.truth_grid
+        observation.truth_grid = None
+        assert env.true_overlap(observation) is None
+    finally:
+        env.close()

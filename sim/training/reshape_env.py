@@ -13,8 +13,9 @@ from typing import Any
 
 import numpy as np
 
+from sim.camera import decode_segmentation
 from skills.base import SkillFailure
-from skills.perception.rope import NoRope, overlap, state
+from skills.perception.rope import NoRope, overlap, spatial_grid, state
 from skills.reshape import (
     PARK_RAD,
     Action,
@@ -55,12 +56,22 @@ class Observation:
     s: np.ndarray  # (10, 16) state
     q: float
     view: RopeView
+    # M_g of the rope's true pixels in the same frame (the renderer's segmentation buffer),
+    # for judging an episode only (``ReshapeEnv(truth=True)``); never the policy's input.
+    truth_grid: np.ndarray | None = None
 
 
 class ReshapeEnv:
     """One reshape world of seed ``seed`` with a target shape; ``step`` does a pick-and-drop."""
 
-    def __init__(self, seed: int, target: tuple[str, float], faults: tuple[str, ...] = (), segmenter: Any = None):
+    def __init__(
+        self,
+        seed: int,
+        target: tuple[str, float],
+        faults: tuple[str, ...] = (),
+        segmenter: Any = None,
+        truth: bool = False,
+    ):
         from sim.backend import PyBulletBackend
         from skills.learning.rope_segmenter import load_segmenter, rope_mask
 
@@ -79,6 +90,7 @@ class ReshapeEnv:
         self.last_action: Action | None = None  # the last step's pick-and-drop, None if void
         self.stopped: str | None = None  # why the world cannot go on (the arm could not park)
         self.refused: set[tuple[int, int]] = set()
+        self.truth = truth  # each observation also grids the rope's true pixels (truth_grid)
 
     def set_target(self, target: tuple[str, float]) -> None:
         """Aim at shape ``name`` turned to ``heading`` degrees, centred in the view."""
@@ -91,7 +103,14 @@ class ReshapeEnv:
     def rescore(self, observation: Observation) -> Observation:
         """The same view against the current target."""
         s = state(observation.view.grid, self.target.grid)
-        return Observation(s, overlap(s), observation.view)
+        return Observation(s, overlap(s), observation.view, observation.truth_grid)
+
+    def true_overlap(self, observation: Observation) -> float | None:
+        """q(s) of the rope as it really lies (its true pixels' grid against the target), or
+        None without ``truth``: what the perceived q should have been."""
+        if observation.truth_grid is None:
+            return None
+        return overlap(state(observation.truth_grid, self.target.grid))
 
     def close(self) -> None:
         self.driver.close()
@@ -104,9 +123,17 @@ class ReshapeEnv:
         """Park, look, perceive (raises NoRope if the segmenter finds no rope)."""
         self._run(park(self.hands, np.array(PARK_RAD), "reshape"))
         self.driver.wait(0.2)
-        view = observe(self.segment(self.driver.backend.capture("top").image_rgb))
+        # One frame either way: the segmentation buffer comes with the same render (a frame
+        # more would change the episode: Bullet's getCameraImage perturbs what follows, RGB
+        # alone as much as with segmentation, deterministically).
+        frame = self.driver.backend.capture("top", with_segmentation=self.truth)
+        view = observe(self.segment(frame.image_rgb))
         s = state(view.grid, self.target.grid)
-        return Observation(s, overlap(s), view)
+        truth = None
+        if self.truth:
+            objects, _ = decode_segmentation(frame.segmentation)
+            truth = spatial_grid(objects == self.driver.backend.scene.rope.body)
+        return Observation(s, overlap(s), view, truth)
 
     def choosable(self, s: np.ndarray) -> np.ndarray:
         """The state as a policy should choose from it: refused cells marked empty."""
