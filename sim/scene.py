@@ -648,9 +648,11 @@ def rope_spec(config: dict[str, Any]) -> WireSpec:
     iterations resolve: it sank its whole 5 mm at 4 N at the wrist, under the contact
     monitor's limit). Tried and left: a contact stiffness on the rope's links (1e5-1e7 N/m)
     stopped such a finger as a collision, but let the pads squeeze a grasped rope out (world
-    7000013's first grasp: the fingers closed to 0.6 mm and flung it) and made contacts of a
-    held rope with the table trip the monitor. tests/test_rope.py holds the consequence: the
-    step closes on nothing, and the rope ends on the table near where it lay.
+    7000013's first grasp: the fingers closed to 0.6 mm and flung it) and, at 1e7, stopped
+    six steps of two benchmark episodes by the contact monitor (two lowering the held rope
+    onto the table, two coming down on it, two going over a grasp). tests/test_rope.py
+    holds the consequence: the step closes on nothing, and the rope ends on the table near
+    where it lay.
     """
     return WireSpec(
         name="rope",
