@@ -85,11 +85,11 @@ def check_plan(plan: FaultPlan, config: dict[str, Any]) -> None:
     names = scene_names_of(config)
     scene = config.get("name", "?")
     has_rope = "rope" in config
+    # A hand in the arm's path acts on the reshape scene too: the fingers carry the rope.
+    on_any_arm = ("rope_tangle", "camera_blackout", *(("collision",) if has_rope else ()))
     for fault in plan.faults:
         if fault.name == "rope_tangle" and not has_rope:
             raise UserError(f"--inject {fault}: scene '{scene}' has no rope: rope_tangle needs --scene reshape")
-        # A hand in the arm's path acts on the reshape scene too: the fingers carry the rope.
-        on_any_arm = ("rope_tangle", "camera_blackout", *(("collision",) if has_rope else ()))
         if fault.name not in on_any_arm and not names["wire"]:
             raise UserError(f"--inject {fault}: scene '{scene}' has no wires or terminals: cannot apply {fault.name}")
         if fault.name == "camera_blackout":

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.camera import decode_segmentation
+from sim.training.rope_data import rope_pixels
 from skills.base import SkillFailure
 from skills.perception.rope import NoRope, overlap, spatial_grid, state
 from skills.reshape import (
@@ -129,10 +129,7 @@ class ReshapeEnv:
         frame = self.driver.backend.capture("top", with_segmentation=self.truth)
         view = observe(self.segment(frame.image_rgb))
         s = state(view.grid, self.target.grid)
-        truth = None
-        if self.truth:
-            objects, _ = decode_segmentation(frame.segmentation)
-            truth = spatial_grid(objects == self.driver.backend.scene.rope.body)
+        truth = spatial_grid(rope_pixels(self.driver.backend, frame)) if self.truth else None
         return Observation(s, overlap(s), view, truth)
 
     def choosable(self, s: np.ndarray) -> np.ndarray:

@@ -12,6 +12,7 @@ needs no green screen).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -28,10 +29,18 @@ class RopeRender:
     mask: np.ndarray  # (H, W) bool: the rope's pixels
 
 
+def rope_pixels(backend: Any, frame: Any) -> np.ndarray:
+    """(H, W) bool: the rope's pixels in ``frame`` (taken with the segmentation buffer): the
+    segmenter's label, and the truth the reshape benchmark judges the perceived q by."""
+    from sim.camera import decode_segmentation
+
+    objects, _ = decode_segmentation(frame.segmentation)
+    return objects == backend.scene.rope.body
+
+
 def render_rope(seed: int) -> RopeRender:
     """One labelled render in the world of ``seed``."""
     from sim.backend import PyBulletBackend
-    from sim.camera import decode_segmentation
 
     rng = np.random.default_rng([seed, 0x209E])
     faults = [parse_fault("rope_tangle")] if rng.random() < TANGLED_SHARE else []
@@ -44,7 +53,6 @@ def render_rope(seed: int) -> RopeRender:
         for _ in range(30):
             backend.step(0.01)
         frame = backend.capture("top", with_segmentation=True)
-        objects, _ = decode_segmentation(frame.segmentation)
-        return RopeRender(frame.image_rgb.copy(), objects == backend.scene.rope.body)
+        return RopeRender(frame.image_rgb.copy(), rope_pixels(backend, frame))
     finally:
         backend.close()
