@@ -314,6 +314,8 @@ class PyBulletBackend:
         # and a wire's yield moment triples.
         self._drive_arm(self._arm_previous)
         self._drive_fingers()
+        for clamp in self.clamps.values():
+            clamp.retime(self.client)  # a constraint's cap is kept as an impulse too
         if self.scene is not None:
             for slot in self.scene.wires.values():
                 slot.wire.drive()

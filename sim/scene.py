@@ -57,7 +57,7 @@ _SCHEMA: dict[str, Any] = {
         "axis_deg": _NUM,
         "row_deg": _NUM,
         "uncertainty": {"mm": _NUM, "deg": _NUM},
-        "clamp": {"depth_m": _NUM, "hold_n": _NUM},
+        "clamp": {"depth_m": _NUM, "hold_n": _NUM, "push_n": _NUM},
     },
     "rope": {
         "start": ("vector", 3),

@@ -12,11 +12,21 @@ ferrule slides in the clamp (the hold is re-anchored where it slid to, so it res
 motion, never drags the ferrule back); once its tip is back above the line (by half a
 millimetre: the spring's edge bears on a patch) it is let go.
 
-Corner cuts: a real push-in clamp presses on the ferrule all the way in, and a pushed
-ferrule passes it against some newtons of spring friction; here the clamp closes only on a
-ferrule that has come to rest past the line (a PyBullet constraint is two-sided: closed on
-a moving ferrule it would hold it back from the bottom as hard as from being pulled out),
-and a ferrule being pushed in meets the walls' friction alone.
+A closed clamp is one-way, as a push-in spring is: a push deeper passes it against
+``push_n`` of spring friction (each tick the hold reads the load it bears along the hole; a
+push of ``push_n`` or more lowers its cap to ``push_n``, and it is re-made where the ferrule
+has gone, so it never drags it back), a pull meets ``hold_n``. Measured before this: a
+ferrule clamped where it paused at 9.5 mm held a further push at 4.6 N, and the 3 N grasp
+slid 1.9 mm along the wire in 0.4 s instead.
+
+Corner cuts: a real push-in clamp presses on the ferrule all the way in; here the clamp
+closes only on a ferrule that has come to rest past the line, so a ferrule pushed in
+without a pause meets the walls' friction alone until it stops. ``push_n`` (1.5 N in the
+switchgear scene) is below what the 3 N grasp's friction holds along the wire (the grasp
+slid at 4.1-4.5 N on the wrist, measured above): a stiffer spring would need a firmer grip.
+Bullet keeps a constraint's cap as an impulse (the cap × the step when it was set,
+measured: a 2 N cap set at 1/300 s held 4.6 N at 1/1000 s): :meth:`Clamp.retime` sets it
+again when the step changes.
 """
 
 from __future__ import annotations
@@ -38,6 +48,8 @@ AT_REST_M_S = 0.002  # the clamp closes on a ferrule moving slower than this alo
 # engaged at the line was let go again by the constraint's own 0.05 mm of give).
 RELEASE_BACK_M = 0.0005
 NEAR_M = 0.03  # ferrules whose tip is farther than this from a mouth are not looked at
+PUSH_EASED = 0.8  # a push below this share of push_n has eased: the hold goes back to hold_n
+PUSH_REANCHOR_M = 0.00002  # a ferrule pushed this far deeper is held where it went
 
 
 @dataclass(frozen=True)
@@ -47,10 +59,12 @@ class ClampSpec:
     Attributes:
         depth_m: the clamp line, from the mouth along the hole axis.
         hold_n: the pull-out force it holds (push-in clamps hold tens of newtons).
+        push_n: the spring friction a push deeper meets once it is closed.
     """
 
     depth_m: float = 0.009
     hold_n: float = 30.0
+    push_n: float = 1.5
 
 
 @dataclass(frozen=True)
@@ -117,6 +131,7 @@ class Clamp:
     depth_m: float = 0.0  # of the held ferrule's tip
     _constraint: int | None = None
     _anchor: np.ndarray | None = None  # the held ferrule's COM in the block frame
+    _pushed: bool = False  # a push deeper is passing the clamp: capped at push_n
 
     def update(self, client: int, wires: dict[str, Wire], tips: dict[str, np.ndarray]) -> list[tuple[str, dict]]:
         """One tick: engage, slide or release. ``tips``: each wire's ferrule tip, world
@@ -175,14 +190,50 @@ class Clamp:
         self.wire = name
 
     def _follow(self, client: int, wire: Wire) -> None:
-        """Re-anchor a ferrule that slid (pulled past hold_n): the hold resists, never drags back."""
+        """Let a push deeper through against push_n; re-anchor a ferrule that went deeper or
+        slid out (pulled past hold_n): the hold resists motion, never drags it back."""
         now = self._ferrule_in_block(client, wire)
         assert self._anchor is not None
-        if np.linalg.norm(now[:3, 3] - self._anchor[:3, 3]) > SLIP_REANCHOR_M:
-            # The hold's frame on the block moves: a new constraint there (changeConstraint
-            # sets only the child's pivot and frame, here the ferrule's own COM).
-            p.removeConstraint(self._constraint, physicsClientId=client)
-            self._hold(client, wire.body, wire.ferrule_link, now)
+        push = self.push_load_n(client)
+        if self._pushed:
+            if push < PUSH_EASED * self.spec.push_n:
+                self._pushed = False
+                self._rehold(client, wire, now)
+            elif self._deeper_m(client, now) > PUSH_REANCHOR_M:
+                self._rehold(client, wire, now)
+        elif push >= self.spec.push_n:
+            self._pushed = True
+            p.changeConstraint(self._constraint, maxForce=self.spec.push_n, physicsClientId=client)
+        elif np.linalg.norm(now[:3, 3] - self._anchor[:3, 3]) > SLIP_REANCHOR_M:
+            self._rehold(client, wire, now)
+
+    def push_load_n(self, client: int) -> float:
+        """The load the hold bears along the hole, N: positive, a push deeper; negative, a pull.
+        The constraint's first three rows are its force along the axes of its frame on the
+        block (the anchor's): measured, a 4.6 N push reads -4.6 on the row along the ferrule."""
+        assert self._constraint is not None and self._anchor is not None
+        rows = np.asarray(p.getConstraintState(self._constraint, physicsClientId=client)[:3])
+        return -float((self._anchor[:3, :3] @ rows) @ self._axis_in_block(client))
+
+    def retime(self, client: int) -> None:
+        """The physics step changed: set the cap again (Bullet keeps it as an impulse)."""
+        if self._constraint is not None:
+            cap = self.spec.push_n if self._pushed else self.spec.hold_n
+            p.changeConstraint(self._constraint, maxForce=cap, physicsClientId=client)
+
+    def _axis_in_block(self, client: int) -> np.ndarray:
+        block = link_frame_pose(client, self.body, -1)
+        return block[:3, :3].T @ self.hole[:3, 0]
+
+    def _deeper_m(self, client: int, now: np.ndarray) -> float:
+        assert self._anchor is not None
+        return float((now[:3, 3] - self._anchor[:3, 3]) @ self._axis_in_block(client))
+
+    def _rehold(self, client: int, wire: Wire, anchor: np.ndarray) -> None:
+        # The hold's frame on the block moves: a new constraint there (changeConstraint
+        # sets only the child's pivot and frame, here the ferrule's own COM).
+        p.removeConstraint(self._constraint, physicsClientId=client)
+        self._hold(client, wire.body, wire.ferrule_link, anchor)
 
     def _hold(self, client: int, body: int, link: int, anchor: np.ndarray) -> None:
         """A fixed constraint from the block to the ferrule's COM at ``anchor`` (its pose in
@@ -203,10 +254,11 @@ class Clamp:
             parentFrameOrientation=quaternion,
             physicsClientId=client,
         )
-        p.changeConstraint(self._constraint, maxForce=self.spec.hold_n, physicsClientId=client)
+        cap = self.spec.push_n if self._pushed else self.spec.hold_n
+        p.changeConstraint(self._constraint, maxForce=cap, physicsClientId=client)
         self._anchor = anchor
 
     def _release(self, client: int) -> None:
         if self._constraint is not None:
             p.removeConstraint(self._constraint, physicsClientId=client)
-        self._constraint, self._anchor, self.wire = None, None, None
+        self._constraint, self._anchor, self.wire, self._pushed = None, None, None, False

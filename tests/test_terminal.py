@@ -132,6 +132,54 @@ def test_a_ferrule_pushed_to_the_bottom_is_stopped_by_the_wall_and_clamped() -> 
         world.close()
 
 
+def _push_on(world: World, terminal: str, start: np.ndarray, deeper_m: float, speed_m_s: float = 0.005) -> np.ndarray:
+    axis = world.backend.scene.terminals[terminal].true[:3, 0]
+    moves = []
+    for k in range(1, round(deeper_m / (speed_m_s * world.period_s)) + 1):
+        step = start.copy()
+        step[:3, 3] += axis * speed_m_s * world.period_s * k
+        moves.append(step)
+    _stream(world, moves)
+    return moves[-1]
+
+
+@pytest.mark.slow  # ~45 s
+def test_a_closed_clamp_lets_a_push_deeper_through_and_holds_a_pull() -> None:
+    world = World(seed=0)
+    try:
+        backend = world.backend
+        world.pick("W1", force_n=3.0)
+        end = _push(world, "X1.1", depth_m=0.0095)  # a pause just past the 9 mm line: clamped
+        clamp = backend.clamps["X1.1"]
+        assert clamp.wire == "W1"
+        before = _where(world, "W1", "X1.1").depth_m
+        held = _held_in_pad(world)
+        # Pushed 2 mm deeper at 5 mm/s: the spring lets it by against push_n (1.5 N); a
+        # two-way hold had stopped it at 4.6 N and the wire slid 1.9 mm in the fingers.
+        end = _push_on(world, "X1.1", end, deeper_m=0.002)
+        axis = backend.scene.terminals["X1.1"].true[:3, 0]
+        assert abs(float(backend.wrist_wrench().force_n @ axis)) < 2.5
+        world.wait(0.3)
+        assert _where(world, "W1", "X1.1").depth_m - before > 0.0017
+        assert np.linalg.norm(_held_in_pad(world)[:3, 3] - held[:3, 3]) < 0.0003
+        assert clamp.wire == "W1" and not clamp._pushed
+        # Pulled back 3 mm: the clamp holds at hold_n, the wire slides in the 3 N grasp.
+        depth = _where(world, "W1", "X1.1").depth_m
+        _pull(world, "X1.1", end, back_m=0.003)
+        assert abs(_where(world, "W1", "X1.1").depth_m - depth) < 0.0005
+        assert clamp.push_load_n(backend.client) < -2.5  # the pull, borne by the hold
+        # Bullet keeps the cap as an impulse: a 1.5 N cap set at 1/300 s would hold 5 N at
+        # 1/1000 s (more than the grasp pulls); the backend sets it again on a step change.
+        clamp.spec = ClampSpec(depth_m=clamp.spec.depth_m, hold_n=1.5)
+        p.setTimeStep(1 / 300, physicsClientId=backend.client)
+        p.changeConstraint(clamp._constraint, maxForce=1.5, physicsClientId=backend.client)
+        backend.set_time_step(0.001)
+        _pull(world, "X1.1", world.motion.frame_pose(), back_m=0.005)
+        assert clamp.wire is None and _where(world, "W1", "X1.1").depth_m < clamp.spec.depth_m
+    finally:
+        world.close()
+
+
 @pytest.mark.slow
 def test_a_ferrule_short_of_the_clamp_line_is_not_held() -> None:
     world = World(seed=0)
