@@ -45,6 +45,7 @@ from .scene import BLOCK_WALL_M, Draw, Scene, build_scene, load_scene_file, rot_
 from .tactile import PadContact, TactileSensor, TactileSpec, line_contacts
 from .terminal import Clamp, ClampSpec
 from .truth import grasp_and_ferrule, true_grasp_pose, wire_ends
+from .wire import DAMPING as WIRE_DAMPING
 from .wire import Wire
 
 PAD_THICKNESS_M = 0.0025  # robot_models/panda: each pad stands this far off its finger face
@@ -53,6 +54,12 @@ ARM_EFFORT_NM = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)  # URDF effort limits
 MIN_OPEN_M = 0.005  # a gripper command at least this wide opens (for a grasp, or to let go)
 WAKE_DISTANCE_M = 0.08  # a sleeping wire wakes when the TCP comes this close
 ACTIVE_WIRE_CHECK_S = 0.05
+# The scene's start (_settle_swinging_wires): a wire faster than this after the first 0.3 s
+# is swinging; it is damped (SETTLE_DAMPING) until slower than AT_REST_M_S, for SETTLE_MAX_S at most.
+SWINGING_M_S = 0.02
+SETTLE_DAMPING = 2.0
+AT_REST_M_S = 0.002
+SETTLE_MAX_S = 5.0
 # Joint servo (PyBullet POSITION_CONTROL gains), tuned so the measured joint velocity follows
 # a jerk-limited stop without ringing (tests/test_motion_skills.py).
 SERVO_POSITION_GAIN = 0.3
@@ -195,6 +202,7 @@ class PyBulletBackend:
         # Let the world settle (wires onto the rack), then put every wire to sleep.
         for _ in range(int(0.3 / self.time_step_s)):
             p.stepSimulation(physicsClientId=c)
+        self._settle_swinging_wires()
         for name in scene.wires:
             self._set_asleep(name, True)
         if scene.rope is not None:  # awake until it has come to rest (a tangled start settles)
@@ -517,6 +525,32 @@ class PyBulletBackend:
             self._awake.discard(name)
         else:
             self._awake.add(name)
+
+    def _settle_swinging_wires(self) -> None:
+        """A bent wire (``wire_bent``) is laid with its curve in the table's plane; on the
+        rack its overhang rolls over to hang under gravity, and with the wire's light damping
+        it swings on (measured, C1 20° on seed 2000: the tip ±18 mm across the rack, a 1.4 s
+        period, no decay seen in 4 s), where a wire put into a real cell has come to rest
+        before the job starts. Such a wire is damped to rest here, before the run's first
+        tick (scene time, not robot time); it hangs as gravity leaves it. A scene without
+        one (the straight wires move at most 8 mm/s here, seeds 0-7) starts as it did."""
+        assert self.scene is not None
+        c = self.client
+        swinging = [slot.wire for slot in self.scene.wires.values() if slot.wire.max_speed_m_s() > SWINGING_M_S]
+        if not swinging:
+            return
+        for wire in swinging:
+            p.changeDynamics(
+                wire.body, -1, linearDamping=SETTLE_DAMPING, angularDamping=SETTLE_DAMPING, physicsClientId=c
+            )
+        steps = int(SETTLE_MAX_S / self.time_step_s)
+        check = max(1, int(0.05 / self.time_step_s))
+        for k in range(steps):
+            p.stepSimulation(physicsClientId=c)
+            if k % check == 0 and all(wire.max_speed_m_s() < AT_REST_M_S for wire in swinging):
+                break
+        for wire in swinging:
+            p.changeDynamics(wire.body, -1, linearDamping=WIRE_DAMPING, angularDamping=WIRE_DAMPING, physicsClientId=c)
 
     def _manage_sleep(self) -> None:
         """Wires and the rope sleep while the TCP is far from them and they are still (a

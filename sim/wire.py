@@ -24,6 +24,7 @@ import pybullet as p
 
 from .poses import matrix, position_quaternion
 
+DAMPING = 0.04  # body-wide linear and angular damping (Bullet's multibody damping)
 # Rotates a shape's z axis (PyBullet capsules and cylinders) onto the link's x axis.
 _Z_TO_X = p.getQuaternionFromEuler([0.0, math.pi / 2, 0.0])
 
@@ -285,7 +286,7 @@ class Wire:
         # drops the whole call, friction included, when it carries linearDamping or
         # angularDamping (measured: the links kept friction 0.5 and spinning 0), so friction
         # goes to every link in calls of its own.
-        p.changeDynamics(self.body, -1, linearDamping=0.04, angularDamping=0.04, physicsClientId=client)
+        p.changeDynamics(self.body, -1, linearDamping=DAMPING, angularDamping=DAMPING, physicsClientId=client)
         for link in [-1, *range(count)]:
             p.changeDynamics(
                 self.body,

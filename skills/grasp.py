@@ -22,9 +22,19 @@ from .motion import GripperSkill, MotionSkill
 TACTILE_SETTLE_S = 0.1  # four 25 ms samples after the fingers stopped
 
 
-def grasp_target(observation: Any, tip_to_grasp_m: float) -> np.ndarray:
+HANG_MARGIN_M = 0.004  # a tip this far below the wire's plane (or less) sets the grasp's height
+
+
+def grasp_target(observation: Any, tip_to_grasp_m: float, plane_z_m: float | None = None) -> np.ndarray:
     """The TCP pose that grasps a wire ``tip_to_grasp_m`` behind its terminal's tip: TCP z
-    down, x along the wire towards its root (fingers across the wire)."""
+    down, x along the wire towards its root (fingers across the wire), at the tip's height.
+
+    ``plane_z_m``: the height of the plane the wire lies on (its rack's, from the cell
+    model). The grasp goes no lower than ``HANG_MARGIN_M`` under it: a bent free end hangs
+    from the rack (18 mm below it at C1 35°), and the wire behind it, where the fingers
+    close, is still at the rack's height (the grasp at the tip's height closed on nothing
+    under it). A straight wire's tip sags at most 1.9 mm under its plane (W1-W3, seeds
+    0-23) and is detected within about a millimetre: its grasps are unchanged."""
     if hasattr(observation, "tip_m"):
         tip, pose = np.asarray(observation.tip_m), observation.matrix()
     else:
@@ -40,6 +50,8 @@ def grasp_target(observation: Any, tip_to_grasp_m: float) -> np.ndarray:
     target = np.eye(4)
     target[:3, :3] = np.column_stack([x_tcp, np.cross(z_tcp, x_tcp), z_tcp])
     target[:3, 3] = tip - axis * tip_to_grasp_m
+    if plane_z_m is not None:
+        target[2, 3] = max(target[2, 3], plane_z_m - HANG_MARGIN_M)
     return target
 
 
@@ -68,7 +80,12 @@ class GraspWire(MotionSkill, GripperSkill):
     ) -> Iterator[None]:
         from wiring_bt.motion.kinematics import Unreachable
 
-        target = grasp_target(pose, tip_to_grasp_m)
+        plane_z = None
+        wire = getattr(pose, "wire", None)  # a TerminalObservation names its wire
+        named = self.backend.named_poses() if wire else {}
+        if f"{wire}.ferrule" in named:
+            plane_z = float(named[f"{wire}.ferrule"].matrix()[2, 3])
+        target = grasp_target(pose, tip_to_grasp_m, plane_z)
         above = target.copy()
         above[2, 3] += approach_m
         self.backend.command_gripper(width_m, 20.0)

@@ -121,6 +121,27 @@ def test_a_bent_wire_keeps_its_shape_at_rest(shape: str) -> None:
         p.disconnect(client)
 
 
+def test_a_bent_wire_on_the_rack_hangs_at_rest_when_the_job_starts() -> None:
+    # Its curve laid in the table's plane, the overhang rolls over to hang; undamped it
+    # swung ±18 mm across the rack for seconds, and the hand camera's views each saw the
+    # ferrule elsewhere (13 mm of triangulation residual at 36.6°, 8 of 12 views).
+    straight = World(seed=2000)
+    try:
+        straight_tip = straight.wire("W3").tip_position()
+    finally:
+        straight.close()
+    world = World(seed=2000, inject=["wire_bent:wire=W3,shape=c1,deg=20"])
+    try:
+        wire = world.wire("W3")
+        assert wire.max_speed_m_s() < 0.002
+        start = wire.tip_position()
+        assert straight_tip[2] - start[2] > 0.01  # the bent overhang hangs down
+        world.wait(1.0)
+        assert np.linalg.norm(wire.tip_position() - start) < 0.001
+    finally:
+        world.close()
+
+
 def test_wires_neither_explode_nor_tunnel_at_rest_for_10_s(world) -> None:
     w = world()
     backend = w.backend
