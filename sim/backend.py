@@ -41,7 +41,17 @@ from .faults import APPROACH_LIFT_M, ApproachError, FaultEffects, check_plan
 from .grasp import SNAG_MIN_SPEED_M_S, Grasp, apply_snag, held_link, set_pad_friction
 from .obstacle import Obstacle
 from .poses import link_com_pose, matrix
-from .scene import BLOCK_WALL_M, Draw, Scene, build_scene, load_scene_file, rot_x, transform, wire_diameters
+from .scene import (
+    BLOCK_WALL_M,
+    FACE_HALF_M,
+    Draw,
+    Scene,
+    build_scene,
+    load_scene_file,
+    rot_x,
+    transform,
+    wire_diameters,
+)
 from .tactile import PadContact, TactileSensor, TactileSpec, line_contacts
 from .terminal import Clamp, ClampSpec
 from .truth import grasp_and_ferrule, true_grasp_pose, wire_ends
@@ -810,7 +820,8 @@ class PyBulletBackend:
 
     def cell_model(self) -> list[CellBody]:
         """The cell's static bodies as the cell model knows them (DESIGN §5): the table, the
-        rack and each terminal block as a box at its nominal pose, from the scene file; not
+        rack and each terminal block as a box at its nominal pose (and its housing's face as
+        a plate), from the scene file; not
         where the seed really put the blocks, and no holes (a wire goes into one only under
         the servo, which the path check does not plan)."""
         config = self.scene_config
@@ -827,6 +838,10 @@ class PyBulletBackend:
                 centre = terminal.nominal.copy()  # x into the block from the mouth
                 centre[:3, 3] += centre[:3, 0] * depth / 2
                 bodies.append(CellBody(f"terminal block {name}", (depth, outer, outer), centre))
+                face = terminal.nominal.copy()  # the housing's face around the mouth
+                face[:3, 3] += face[:3, 0] * BLOCK_WALL_M / 2
+                side = 2 * FACE_HALF_M
+                bodies.append(CellBody(f"terminal face {name}", (BLOCK_WALL_M, side, side), face))
         return bodies
 
     @property

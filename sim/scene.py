@@ -322,10 +322,16 @@ def wire_diameters(config: dict[str, Any]) -> dict[str, float]:
 
 
 BLOCK_WALL_M = 0.004  # a terminal block's walls around the hole and its back
+# A block's housing face around its mouth: a real block is a solid housing, its face wider than
+# the hole's walls (the blocks here stand 30 mm apart on the rail). Without it a ferrule aimed
+# 8 mm off the hole passed beside the 13 mm walls into free air, and the robot, feeling
+# nothing, took it for inserted (the pull test found it loose).
+FACE_HALF_M = 0.012
 
 
 def _terminal_block(client: int, hole_pose: np.ndarray, hole: float, depth: float, chamfer: float = 0.0) -> int:
-    """A terminal block around a square hole: four walls and a back, one static body.
+    """A terminal block around a square hole: four walls and a back, one static body, and
+    the face of its housing around the mouth (``FACE_HALF_M``).
 
     ``hole_pose``: origin at the mouth, x into the block. ``chamfer``: each wall's edge at
     the mouth is cut at 45° by this much, so the mouth is a funnel (a push-in terminal's
@@ -357,6 +363,17 @@ def _terminal_block(client: int, hole_pose: np.ndarray, hole: float, depth: floa
         ([depth, wall, outer], [depth / 2, -half - wall / 2, 0]),
         ([depth, hole, wall], [depth / 2, 0, half + wall / 2]),
         ([depth, hole, wall], [depth / 2, 0, -half - wall / 2]),
+    ]
+    # The housing's face: four plates around the walls, flush with the mouth, as deep as a wall.
+    span = (FACE_HALF_M - rim) / 2
+    boxes += [([wall, 2 * FACE_HALF_M, 2 * span], [wall / 2, 0, sign * (rim + span)]) for sign in (1.0, -1.0)] + [
+        ([wall, 2 * span, 2 * rim], [wall / 2, sign * (rim + span), 0]) for sign in (1.0, -1.0)
+    ]
+    hulls += [
+        p.createCollisionShape(
+            p.GEOM_BOX, halfExtents=[s / 2 for s in size], collisionFramePosition=offset, physicsClientId=client
+        )
+        for size, offset in boxes[4:]
     ]
     grey = [0.55, 0.6, 0.65, 1.0]
     pictures = [

@@ -20,10 +20,12 @@ ferrule clamped where it paused at 9.5 mm held a further push at 4.6 N, and the 
 slid 1.9 mm along the wire in 0.4 s instead.
 
 Corner cuts: a real push-in clamp presses on the ferrule all the way in; here the clamp
-closes only on a ferrule that has come to rest past the line, so a ferrule pushed in
-without a pause meets the walls' friction alone until it stops. ``push_n`` (1.5 N in the
-switchgear scene) is below what the 3 N grasp's friction holds along the wire (the grasp
-slid at 4.1-4.5 N on the wrist, measured above): a stiffer spring would need a firmer grip.
+closes only on a ferrule that has lain at rest past the line for ``REST_TICKS`` ticks, so a
+ferrule pushed in without a pause meets the walls' friction alone until it stops. And
+``push_n`` (0.5 N in the switchgear scene) is less than a real spring asks: the insertion
+controller, at the thesis' f_r* = 0, pushes at most about 0.8 N steadily (its PI spring-back,
+k_rp e + k_ri Δ_t e, balances the 0.05 mm forward step there), and the 3 N grasp slides along
+the wire at about 4.5 N (measured above).
 Bullet keeps a constraint's cap as an impulse (the cap × the step when it was set,
 measured: a 2 N cap set at 1/300 s held 4.6 N at 1/1000 s): :meth:`Clamp.retime` sets it
 again when the step changes.
@@ -31,7 +33,7 @@ again when the step changes.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pybullet as p
@@ -42,7 +44,12 @@ from .wire import Wire
 __all__ = ["Clamp", "ClampSpec", "FerruleInHole", "ferrule_in_hole"]
 
 SLIP_REANCHOR_M = 0.0002  # a held ferrule dragged this far has slid: the hold moves with it
-AT_REST_M_S = 0.002  # the clamp closes on a ferrule moving slower than this along the hole
+AT_REST_M_S = 0.002  # the clamp closes on a ferrule moving slower than this along the hole ...
+# ... for this many ticks on end: a push that falters for a tick is not a ferrule at rest
+# (seed 4's W2 was clamped at 9.4 mm on one slow tick mid-push, and the controller's next
+# push met the hold's one rigid tick: its spring-back then pulled against the 30 N hold and
+# the wire slid out of the fingers).
+REST_TICKS = 5
 # A held ferrule is let go only when its tip is this far back above the clamp line: the
 # spring's edge bears on a patch of the ferrule, not a line (without it, a ferrule that
 # engaged at the line was let go again by the constraint's own 0.05 mm of give).
@@ -64,7 +71,7 @@ class ClampSpec:
 
     depth_m: float = 0.009
     hold_n: float = 30.0
-    push_n: float = 1.5
+    push_n: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -132,6 +139,7 @@ class Clamp:
     _constraint: int | None = None
     _anchor: np.ndarray | None = None  # the held ferrule's COM in the block frame
     _pushed: bool = False  # a push deeper is passing the clamp: capped at push_n
+    _resting: dict[str, int] = field(default_factory=dict)  # ticks on end each wire has lain at rest in the bore
 
     def update(self, client: int, wires: dict[str, Wire], tips: dict[str, np.ndarray]) -> list[tuple[str, dict]]:
         """One tick: engage, slide or release. ``tips``: each wire's ferrule tip, world
@@ -151,7 +159,10 @@ class Clamp:
             if np.linalg.norm(tips[name] - self.hole[:3, 3]) > NEAR_M + wire.spec.ferrule_length_m:
                 continue
             where = self._where(wire)
-            if where.in_bore and self._at_rest(client, wire):
+            resting = self._resting.get(name, 0) + 1 if where.in_bore and self._at_rest(client, wire) else 0
+            self._resting[name] = resting
+            if resting >= REST_TICKS:
+                self._resting[name] = 0
                 self._engage(client, name, wire)
                 self.depth_m = where.depth_m
                 depth_mm = round(1000 * where.depth_m, 2)

@@ -22,19 +22,16 @@ from .motion import GripperSkill, MotionSkill
 TACTILE_SETTLE_S = 0.1  # four 25 ms samples after the fingers stopped
 
 
-HANG_MARGIN_M = 0.004  # a tip this far below the wire's plane (or less) sets the grasp's height
-
-
 def grasp_target(observation: Any, tip_to_grasp_m: float, plane_z_m: float | None = None) -> np.ndarray:
     """The TCP pose that grasps a wire ``tip_to_grasp_m`` behind its terminal's tip: TCP z
-    down, x along the wire towards its root (fingers across the wire), at the tip's height.
+    down, x along the wire towards its root (fingers across the wire).
 
-    ``plane_z_m``: the height of the plane the wire lies on (its rack's, from the cell
-    model). The grasp goes no lower than ``HANG_MARGIN_M`` under it: a bent free end hangs
-    from the rack (18 mm below it at C1 35°), and the wire behind it, where the fingers
-    close, is still at the rack's height (the grasp at the tip's height closed on nothing
-    under it). A straight wire's tip sags at most 1.9 mm under its plane (W1-W3, seeds
-    0-23) and is detected within about a millimetre: its grasps are unchanged."""
+    Its height: ``plane_z_m``, the plane the wire lies on (its rack's, from the cell model,
+    thesis §2.5.2), or without one the tip's. The tip's height is what the views from above
+    triangulate worst (6.6 mm low with the first 4 of 12 views hidden, seed 0 W1) and it is
+    not where the fingers close: a straight wire's tip sags up to 1.9 mm under its plane
+    (W1-W3, seeds 0-23, median 0.3 mm), a bent free end hangs from the rack (10 mm under it
+    at C1 10°), and at the tip's height the fingers closed on nothing or on the curve."""
     if hasattr(observation, "tip_m"):
         tip, pose = np.asarray(observation.tip_m), observation.matrix()
     else:
@@ -51,7 +48,7 @@ def grasp_target(observation: Any, tip_to_grasp_m: float, plane_z_m: float | Non
     target[:3, :3] = np.column_stack([x_tcp, np.cross(z_tcp, x_tcp), z_tcp])
     target[:3, 3] = tip - axis * tip_to_grasp_m
     if plane_z_m is not None:
-        target[2, 3] = max(target[2, 3], plane_z_m - HANG_MARGIN_M)
+        target[2, 3] = plane_z_m
     return target
 
 

@@ -92,7 +92,7 @@ def test_a_hole_off_its_nominal_pose_is_found_by_touch(tree_file, tmp_path) -> N
 def test_a_misalignment_beyond_what_contact_corrects_fails_on_the_collision_and_puts_the_wire_back(
     tree_file, tmp_path
 ) -> None:
-    result, summary = run_connection(tree_file, tmp_path, inject=["hole_misaligned:mm=5,terminal=X1.1"])
+    result, summary = run_connection(tree_file, tmp_path, inject=["hole_misaligned:mm=8,terminal=X1.1"])
     assert result.status == "FAILURE"
     (row,) = summary["connections"]
     assert row["status"] == "FAILURE" and "collision" in row["failure_reason"], row["failure_reason"]

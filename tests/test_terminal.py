@@ -154,7 +154,7 @@ def test_a_closed_clamp_lets_a_push_deeper_through_and_holds_a_pull() -> None:
         assert clamp.wire == "W1"
         before = _where(world, "W1", "X1.1").depth_m
         held = _held_in_pad(world)
-        # Pushed 2 mm deeper at 5 mm/s: the spring lets it by against push_n (1.5 N); a
+        # Pushed 2 mm deeper at 5 mm/s: the spring lets it by against push_n (0.5 N); a
         # two-way hold had stopped it at 4.6 N and the wire slid 1.9 mm in the fingers.
         end = _push_on(world, "X1.1", end, deeper_m=0.002)
         axis = backend.scene.terminals["X1.1"].true[:3, 0]

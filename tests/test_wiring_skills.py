@@ -30,14 +30,12 @@ def test_grasp_target_is_behind_the_tip_with_the_fingers_across_the_wire() -> No
     assert np.linalg.det(target[:3, :3]) == pytest.approx(1.0)
 
 
-def test_a_grasp_behind_a_hanging_free_end_stays_at_the_wire_s_plane() -> None:
+def test_a_grasp_is_made_at_the_height_of_the_wire_s_plane() -> None:
     terminal = np.eye(4)
     terminal[:3, :3] = np.diag([-1.0, -1.0, 1.0])
     terminal[:3, 3] = [0.44, 0.0, 0.061]  # the tip hangs 20 mm under the rack's 0.081
-    assert grasp_target(terminal, 0.043, plane_z_m=0.081)[2, 3] == pytest.approx(0.077)
+    np.testing.assert_allclose(grasp_target(terminal, 0.043, plane_z_m=0.081)[:3, 3], [0.483, 0.0, 0.081])
     assert grasp_target(terminal, 0.043)[2, 3] == pytest.approx(0.061)  # no plane: the tip's height
-    terminal[2, 3] = 0.0779  # a straight wire's tip, sagging 1.9 mm + 1.2 mm of detection: its own height
-    assert grasp_target(terminal, 0.043, plane_z_m=0.081)[2, 3] == pytest.approx(0.0779)
 
 
 @pytest.mark.parametrize("tilt_deg", [-25.0, -5.0, 0.0, 12.0, 30.0])

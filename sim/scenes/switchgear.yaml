@@ -42,7 +42,7 @@ din_rail:
   # Push-in spring clamps (sim/terminal.py): a ferrule whose tip is past depth_m, inside the
   # hole, is held up to hold_n (real push-in terminals hold tens of newtons); a push deeper
   # passes the closed clamp against push_n of spring friction.
-  clamp: {depth_m: 0.009, hold_n: 30.0, push_n: 1.5}
+  clamp: {depth_m: 0.009, hold_n: 30.0, push_n: 0.5}
 cameras:
   hand: {width: 320, height: 240, fov_y: 58.0}
   side:
