@@ -143,7 +143,8 @@ def test_grasp_creep_survives_a_change_of_the_physics_step() -> None:
     # 13's 0.2 mm: at 1/300 s one pad's contact rests up to 0.15 mm deep, a solver residual
     # that the finer step resolves, and the held link tilts ~0.2°. Over W1/W2 on seeds 0-2
     # the ferrule moved 0.04-0.40 mm; contactSlop 0, contact ERP, the gear's ERP, the pads'
-    # stiffness and damping narrowed none of it below 0.2 mm. Insertion keeps 1/300 s.)
+    # stiffness and damping narrowed none of it below 0.2 mm. The backend makes this very
+    # change while a held ferrule nears a mouth: 1/1000 s within 15 mm of it.)
     world = World(seed=0)
     try:
         backend = world.backend
