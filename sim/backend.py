@@ -333,7 +333,7 @@ class PyBulletBackend:
         self._drive_arm(self._arm_previous)
         self._drive_fingers()
         for clamp in self.clamps.values():
-            clamp.retime(self.client)  # a constraint's cap is kept as an impulse too
+            clamp.set_cap(self.client)  # a constraint's cap is kept as an impulse too
         if self.scene is not None:
             for slot in self.scene.wires.values():
                 slot.wire.drive()

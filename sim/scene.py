@@ -366,15 +366,15 @@ def _terminal_block(client: int, hole_pose: np.ndarray, hole: float, depth: floa
     ]
     # The housing's face: four plates around the walls, flush with the mouth, as deep as a wall.
     span = (FACE_HALF_M - rim) / 2
-    boxes += [([wall, 2 * FACE_HALF_M, 2 * span], [wall / 2, 0, sign * (rim + span)]) for sign in (1.0, -1.0)] + [
-        ([wall, 2 * span, 2 * rim], [wall / 2, sign * (rim + span), 0]) for sign in (1.0, -1.0)
-    ]
+    plates = [([wall, 2 * FACE_HALF_M, 2 * span], [wall / 2, 0, sign * (rim + span)]) for sign in (1.0, -1.0)]
+    plates += [([wall, 2 * span, 2 * rim], [wall / 2, sign * (rim + span), 0]) for sign in (1.0, -1.0)]
     hulls += [
         p.createCollisionShape(
             p.GEOM_BOX, halfExtents=[s / 2 for s in size], collisionFramePosition=offset, physicsClientId=client
         )
-        for size, offset in boxes[4:]
+        for size, offset in plates
     ]
+    boxes += plates  # pictured like the walls
     grey = [0.55, 0.6, 0.65, 1.0]
     pictures = [
         p.createVisualShape(

@@ -27,7 +27,7 @@ controller, at the thesis' f_r* = 0, pushes at most about 0.8 N steadily (its PI
 k_rp e + k_ri Δ_t e, balances the 0.05 mm forward step there), and the 3 N grasp slides along
 the wire at about 4.5 N (measured above).
 Bullet keeps a constraint's cap as an impulse (the cap × the step when it was set,
-measured: a 2 N cap set at 1/300 s held 4.6 N at 1/1000 s): :meth:`Clamp.retime` sets it
+measured: a 2 N cap set at 1/300 s held 4.6 N at 1/1000 s): :meth:`Clamp.set_cap` sets it
 again when the step changes.
 """
 
@@ -213,8 +213,11 @@ class Clamp:
             elif self._deeper_m(client, now) > PUSH_REANCHOR_M:
                 self._rehold(client, wire, now)
         elif push >= self.spec.push_n:
+            # Bullet caps every row of the constraint alike: while a push passes, the hold
+            # across the hole and against turning is push_n too; the walls keep the ferrule
+            # in the bore meanwhile.
             self._pushed = True
-            p.changeConstraint(self._constraint, maxForce=self.spec.push_n, physicsClientId=client)
+            self.set_cap(client)
         elif np.linalg.norm(now[:3, 3] - self._anchor[:3, 3]) > SLIP_REANCHOR_M:
             self._rehold(client, wire, now)
 
@@ -226,8 +229,9 @@ class Clamp:
         rows = np.asarray(p.getConstraintState(self._constraint, physicsClientId=client)[:3])
         return -float((self._anchor[:3, :3] @ rows) @ self._axis_in_block(client))
 
-    def retime(self, client: int) -> None:
-        """The physics step changed: set the cap again (Bullet keeps it as an impulse)."""
+    def set_cap(self, client: int) -> None:
+        """Cap the hold for its state: push_n while a push passes, else hold_n. Called
+        again whenever the physics step changes: Bullet keeps the cap as an impulse."""
         if self._constraint is not None:
             cap = self.spec.push_n if self._pushed else self.spec.hold_n
             p.changeConstraint(self._constraint, maxForce=cap, physicsClientId=client)
@@ -248,7 +252,8 @@ class Clamp:
 
     def _hold(self, client: int, body: int, link: int, anchor: np.ndarray) -> None:
         """A fixed constraint from the block to the ferrule's COM at ``anchor`` (its pose in
-        the block frame), capped at hold_n: the clamp's grip. ``anchor`` is always where the
+        the block frame), capped at hold_n, the clamp's grip (push_n while a push passes,
+        :meth:`set_cap`). ``anchor`` is always where the
         ferrule is now, so making it moves nothing and places nothing inside a solid; the cap
         is the clamp's rated hold (tests/test_terminal.py: held against the fingers' pull,
         slid out by it when weaker than the grip, let go above the line)."""
@@ -265,9 +270,8 @@ class Clamp:
             parentFrameOrientation=quaternion,
             physicsClientId=client,
         )
-        cap = self.spec.push_n if self._pushed else self.spec.hold_n
-        p.changeConstraint(self._constraint, maxForce=cap, physicsClientId=client)
         self._anchor = anchor
+        self.set_cap(client)
 
     def _release(self, client: int) -> None:
         if self._constraint is not None:

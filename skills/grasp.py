@@ -77,11 +77,9 @@ class GraspWire(MotionSkill, GripperSkill):
     ) -> Iterator[None]:
         from wiring_bt.motion.kinematics import Unreachable
 
-        plane_z = None
         wire = getattr(pose, "wire", None)  # a TerminalObservation names its wire
-        named = self.backend.named_poses() if wire else {}
-        if f"{wire}.ferrule" in named:
-            plane_z = float(named[f"{wire}.ferrule"].matrix()[2, 3])
+        nominal = self.backend.named_poses().get(f"{wire}.ferrule") if wire else None
+        plane_z = float(nominal.matrix()[2, 3]) if nominal is not None else None
         target = grasp_target(pose, tip_to_grasp_m, plane_z)
         above = target.copy()
         above[2, 3] += approach_m
