@@ -24,6 +24,9 @@ import pybullet as p
 
 from .poses import matrix, position_quaternion
 
+# The physics step at which the joint gains were calibrated (EI ≈ 0.02 N·m², shared/notes;
+# the scenes' time_step). drive() keeps the stiffness at other steps.
+CALIBRATED_STEP_S = 1 / 300
 DAMPING = 0.04  # body-wide linear and angular damping (Bullet's multibody damping)
 # Rotates a shape's z axis (PyBullet capsules and cylinders) onto the link's x axis.
 _Z_TO_X = p.getQuaternionFromEuler([0.0, math.pi / 2, 0.0])
@@ -46,7 +49,8 @@ class WireSpec:
         elastic_angle_rad: per-joint deviation beyond which the deformation is plastic.
         kp, kd: joint motor gains. The effective bending stiffness depends on kp, the inertia
             scale, the time step and the solver iterations together (shared/notes): kp 0.15
-            at 1/300 s and 50 iterations (the scenes' physics) gives a 2 mm wire EI ≈
+            at 1/300 s and 50 iterations (the scenes' physics; ``drive`` scales kp with the
+            step's square so other steps keep it) gives a 2 mm wire EI ≈
             0.015–0.03 N·m² (beam theory for it: ≈ 0.02), checked by tests/test_sim.py's
             cantilever.
         inertia_scale: rotational inertia multiplier that keeps the joint springs stable.
@@ -302,8 +306,18 @@ class Wire:
 
     # shape ---------------------------------------------------------------------------------
     def drive(self) -> None:
-        """Set every joint's motor: the rest angles, the bending gains, the yield moment as its cap."""
+        """Set every joint's motor: the rest angles, the bending gains, the yield moment as its cap.
+
+        Call it again whenever the physics step changes: Bullet keeps the cap as an impulse,
+        and a position motor's stiffness goes as kp / step² (it asks for kp × error / step of
+        velocity in one step), so ``kp`` is scaled by (step / ``CALIBRATED_STEP_S``)² to keep
+        the wire as stiff at the contact step as it was calibrated (measured on the 0.228 m
+        cantilever: unscaled, 1/1000 s sagged 0.17 mm against 1.86 mm at 1/300 s and gave
+        0.24 mm against 2.63 mm under a 0.02 N tip push; scaled, 1.53 mm and 2.43 mm).
+        """
         n = len(self.joint_indices)
+        step_s = p.getPhysicsEngineParameters(physicsClientId=self.client)["fixedTimeStep"]
+        kp = self.spec.kp * (step_s / CALIBRATED_STEP_S) ** 2
         p.setJointMotorControlArray(
             self.body,
             self.joint_indices,
@@ -311,7 +325,7 @@ class Wire:
             targetPositions=self.rest.tolist(),
             targetVelocities=[0.0] * n,
             forces=[self.spec.yield_moment_nm] * n,
-            positionGains=[self.spec.kp] * n,
+            positionGains=[kp] * n,
             velocityGains=[self.spec.kd] * n,
             physicsClientId=self.client,
         )

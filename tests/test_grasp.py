@@ -136,23 +136,23 @@ def test_grasp_creep_a_held_wire_keeps_its_pose_in_the_fingers_at_every_approach
         world.close()
 
 
-def test_grasp_creep_survives_a_change_of_the_physics_step() -> None:
-    # Held W1 at 3 N, the step goes from 1/300 s to 1/1000 s and back (finer while in
-    # contact): the pads' force stays within 10 %, the held wire within 0.2 mm in the
-    # fingers. (The ferrule, 25 mm out, moves 0.20 mm at 1/1000 s here, short of issue
-    # 13's 0.2 mm: at 1/300 s one pad's contact rests up to 0.15 mm deep, a solver residual
-    # that the finer step resolves, and the held link tilts ~0.2°. Over W1/W2 on seeds 0-2
-    # the ferrule moved 0.04-0.40 mm; contactSlop 0, contact ERP, the gear's ERP, the pads'
-    # stiffness and damping narrowed none of it below 0.2 mm. The backend makes this very
-    # change while a held ferrule nears a mouth: 1/1000 s within 15 mm of it.)
-    world = World(seed=0)
+@pytest.mark.parametrize(("seed", "wire"), [(2, "W1"), pytest.param(0, "W1", marks=pytest.mark.slow)])
+def test_grasp_creep_survives_a_change_of_the_physics_step(seed: int, wire: str) -> None:
+    # Held at 3 N, the step goes from 1/300 s to 1/1000 s and back (finer while in contact):
+    # the pads' force stays within 10 %, the held wire and its ferrule (25 mm out) within
+    # 0.2 mm in the fingers. The wire's joint gains scale with the step's square
+    # (sim.wire.Wire.drive): unscaled, the wire was 11x stiffer at 1/1000 s, and the ferrule
+    # moved up to 0.35 mm (seed 2 W1, back at 1/300 s; seeds 0-2, W1/W2) as its bend changed
+    # with the step; scaled, at most 0.16 mm (seed 0 W1 at 1/1000 s). The backend makes this very change while a held
+    # ferrule nears a mouth: 1/1000 s within 15 mm of it.
+    world = World(seed=seed)
     try:
         backend = world.backend
-        world.pick("W1", force_n=3.0)
+        world.pick(wire, force_n=3.0)
         world.wait(0.5)
 
         def poses() -> tuple[np.ndarray, np.ndarray]:
-            return _held_in_pad(world), _ferrule_in_pad(world, "W1")
+            return _held_in_pad(world), _ferrule_in_pad(world, wire)
 
         force_before, (held_before, ferrule_before) = _mean_grip(world), poses()
         measured = []
@@ -163,7 +163,7 @@ def test_grasp_creep_survives_a_change_of_the_physics_step() -> None:
         for force, held, ferrule in measured:
             assert force == pytest.approx(force_before, rel=0.10)
             assert 1000 * np.linalg.norm(held[:3, 3] - held_before[:3, 3]) < 0.2
-            assert 1000 * np.linalg.norm(ferrule[:3, 3] - ferrule_before[:3, 3]) < 0.25
+            assert 1000 * np.linalg.norm(ferrule[:3, 3] - ferrule_before[:3, 3]) < 0.2
         assert p.getPhysicsEngineParameters(physicsClientId=backend.client)["fixedTimeStep"] == pytest.approx(1 / 300)
     finally:
         world.close()
@@ -185,6 +185,14 @@ def test_the_fingers_are_one_mechanism_so_a_rolled_wrist_keeps_the_grip() -> Non
             for j in backend.robot.finger_joints
         )
         assert abs(left - right) < 5e-5
-        assert _mean_grip(world) == pytest.approx(3.0, rel=0.08)
+        # The squeeze is what both pads bear: each pad alone also carries the friction-locked
+        # bend of the held links (measured at rest: 3.25 N on the tactile pad, 2.99 N on the
+        # other, since the wire keeps its calibrated softness at the contact step).
+        squeeze = []
+        for _ in range(20):
+            world.tick()
+            pads = (backend.pad_link, backend.right_pad_link)
+            squeeze.append(np.mean([sum(c[9] for c in backend._pad_contacts(pad)) for pad in pads]))
+        assert float(np.mean(squeeze)) == pytest.approx(3.0, rel=0.08)
     finally:
         world.close()

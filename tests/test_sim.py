@@ -101,6 +101,24 @@ def test_cantilever_sag_matches_beam_theory_and_springs_back() -> None:
         p.disconnect(client)
 
 
+def test_the_wire_is_as_stiff_at_the_contact_step_as_at_the_scene_step() -> None:
+    # A position motor's stiffness goes as kp / step²: unscaled, the cantilever sagged
+    # 0.17 mm at 1/1000 s against 1.86 mm at 1/300 s (11x stiffer while inserting, kinder
+    # than the calibrated wire); Wire.drive scales kp, and the two agree within 25 %.
+    sags, pushes = [], []
+    for dt in (PHYSICS_DT_S, 1 / 1000):
+        client, _, wire = _free_wire(dt=dt)
+        try:
+            _run(client, 2.0, wire, dt=dt)
+            sags.append(0.5 - wire.tip_position()[2])
+            _run(client, 1.0, wire, dt=dt, push=[0, 0.02, 0])
+            pushes.append(wire.tip_position()[1])
+        finally:
+            p.disconnect(client)
+    assert sags[1] == pytest.approx(sags[0], rel=0.25), sags
+    assert pushes[1] == pytest.approx(pushes[0], rel=0.25), pushes
+
+
 @pytest.mark.parametrize("shape", ["c1", "c2"])
 def test_a_bent_wire_keeps_its_shape_at_rest(shape: str) -> None:
     client, _, wire = _free_wire(shape)
