@@ -9,13 +9,16 @@
    (held out: seeds no training run used).
 
 Each episode is one connection of the switchgear cell run as a tree on the simulator
-(detect -> grasp -> verify -> correct -> insert -> pull test), on its own seed (the seed
-draws the cell: wire placement, the holes within their tolerance); the wire and terminal
-cycle over W1..W3 -> X1.1..X1.3. Success: the pull test passed and, checked from the
-simulator's side, the ferrule lies in its cavity past the clamp line, clamped. A row's rate
-is over the episodes that reached insert_wire (``<row>_inserted_of``: tried / run; what
-stopped the others, detection or an inadmissible grasp, is listed). Robot time per
-insertion is insert_wire's.
+(detect -> grasp -> verify, retried up to 3 times -> correct -> one insertion -> pull
+test), on its own seed (the seed draws the cell: wire placement, the holes within their
+tolerance); the wire and terminal cycle over W1..W3 -> X1.1..X1.3. Closed-loop rows grasp and
+admit as trees/switchgear.yaml does (a later grasp 15 mm further back; tilt up to 45°,
+protrusion up to 65 mm), open-loop rows in the thesis' region (±20°, 50 mm). Success: the pull
+test passed and, checked from the simulator's side, the ferrule lies in its cavity past the
+clamp line, clamped. A row's rate is over the episodes that reached insert_wire
+(``<row>_inserted_of``: tried / run; what stopped the others, detection or an inadmissible
+grasp, is listed; ``<row>_of_all`` counts them as failures). Robot time per insertion is
+insert_wire's.
 
     python benchmarks/insert.py [--episodes 50] [--workers 2] [--rows closed_loop_straight,...] [--k-lat K]
 
@@ -55,9 +58,17 @@ backend: {{kind: pybullet, scene: switchgear, seed: {seed}}}
 root:
   sequence:
     children:
-      - detect_terminal: {{wire: {wire}, views: 12, out: terminal_pose}}
-      - grasp_wire: {{pose: "{{terminal_pose}}", out: grasp_pose}}
-      - {verify}
+      - retry:
+          name: grasp until good
+          attempts: 3
+          as: attempt
+          child:
+            sequence:
+              children:
+                - detect_terminal: {{wire: {wire}, views: 12, attempt: "{{attempt}}", out: terminal_pose}}
+                - grasp_wire:
+                    {{pose: "{{terminal_pose}}", out: grasp_pose, attempt: "{{attempt}}", retry_back_m: {retry_back}}}
+                - {verify}
       - correct_pose: {{max_angle_deg: {max_angle}, max_distance_m: {max_distance}}}
       - insert_wire: {{terminal: {terminal}, mode: {mode}, k_lat: {k_lat}}}
       - verify_connection: {{}}
@@ -104,8 +115,12 @@ def episode(job: tuple[str, int, float, float]) -> dict:
         k_lat=k_lat,
         # Outside the admissible region: the bad grasp is kept and inserted as it is.
         verify="succeed: {}" if out_region else "verify_grasp: {}",
-        max_angle=90.0 if out_region else 20.0,
-        max_distance=0.08 if out_region else 0.05,
+        # Closed loop as trees/switchgear.yaml has it (a bent terminal tilted up to 45°, a
+        # retry grasping 15 mm further back, behind a bend); open loop in the thesis'
+        # admissible region (§2.6: ±20°, d <= 50 mm).
+        max_angle=90.0 if out_region else 20.0 if mode == "open_loop" else 45.0,
+        max_distance=0.08 if out_region else 0.05 if mode == "open_loop" else 0.065,
+        retry_back=0.015 if mode == "closed_loop" else 0.0,
     )
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "tree.yaml"
@@ -115,6 +130,7 @@ def episode(job: tuple[str, int, float, float]) -> dict:
         summary = json.loads((Path(tmp) / "run" / "summary.json").read_text())
         events = [json.loads(line) for line in (Path(tmp) / "run" / "events.jsonl").read_text().splitlines()]
     inserted = [e for e in events if e["event"] == "insert.result"]
+    grasps = [e for e in events if e["event"] == "grasp.classified"]
     measured = [e for e in events if e["event"] == "correct.measured"]
     return {
         "row": row,
@@ -128,6 +144,7 @@ def episode(job: tuple[str, int, float, float]) -> dict:
         "insert_s": inserted[-1]["row"]["insert_s"] if inserted else None,
         "depth_mm": round(1000 * truth.get("depth_m", float("nan")), 2),
         "d_mm": measured[-1]["distance_mm"] if measured else None,
+        "grasps": len(grasps),
         "m_deg": measured[-1]["angle_deg"] if measured else None,
     }
 
@@ -193,6 +210,7 @@ def main() -> None:
         interval = wilson(ok, len(done)) or (0.0, 1.0)
         figures[f"{row}_ci95"] = [round(x, 3) for x in interval]
         figures[f"{row}_inserted_of"] = [len(done), len(every)]
+        figures[f"{row}_of_all"] = round(ok / len(every), 3) if every else None  # stops before insertion count
         stopped: dict[str, int] = {}
         for r in every:
             if not r["reached"]:

@@ -152,11 +152,17 @@ def _capsule_inertia(mass: float, radius: float, length: float, scale: float) ->
 def shape_rest_angles(spec: WireSpec, shape: str, amount_rad: float = 0.6) -> np.ndarray:
     """Rest angles (2 per node: about z, about y) for a named shape of the free end.
 
+    The bends of ``c1`` and ``c2`` are those of thesis Fig. 4.1: in the free end between the
+    fingers and the terminal, here the last two joints, 15 and 30 mm behind the ferrule (the
+    grasp, 43 mm from the tip, holds 17-33 mm behind it), bent about the wire's y axis so
+    that the terminal droops (a bent end on the rack hangs so anyway).
+
     Args:
         spec: the wire.
-        shape: ``straight``; ``c1`` a single curve of the last 40 % of the wire (thesis
-            Fig. 4.1a); ``c2`` an s-shape: one curve then the opposite one (Fig. 4.1b).
-        amount_rad: the total bend of each curve.
+        shape: ``straight``; ``c1`` a single curve (Fig. 4.1a): the joint 15 mm behind the
+            ferrule; ``c2`` an s-shape (Fig. 4.1b): the joint 30 mm behind the ferrule one
+            way, the one 15 mm behind it back, so the terminal comes out parallel, offset.
+        amount_rad: the bend of each curve.
 
     Returns:
         (2 * (segments - 1),) angles, [z0, y0, z1, y1, ...] from the root.
@@ -165,13 +171,11 @@ def shape_rest_angles(spec: WireSpec, shape: str, amount_rad: float = 0.6) -> np
     angles = np.zeros((joints, 2))
     if shape == "straight":
         return angles.ravel()
-    span = max(2, round(joints * 0.4))
     if shape == "c1":
-        angles[-span:, 0] = amount_rad / span
+        angles[-1, 1] = amount_rad
     elif shape == "c2":
-        half = span // 2
-        angles[-span:-half, 0] = amount_rad / (span - half)
-        angles[-half:, 0] = -amount_rad / half
+        angles[-2, 1] = amount_rad
+        angles[-1, 1] = -amount_rad
     else:
         raise ValueError(f"unknown wire shape '{shape}' (straight, c1, c2)")
     return angles.ravel()

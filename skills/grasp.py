@@ -66,6 +66,17 @@ class GraspWire(MotionSkill, GripperSkill):
             minimum=0.01,
             maximum=0.1,
         ),
+        Param("attempt", "int", 1, "the retry's attempt; a later one grasps retry_back_m further back", minimum=1),
+        Param(
+            "retry_back_m",
+            "float",
+            0.0,
+            "how much further behind the tip a later attempt grasps: fingers closed on a bend of the"
+            " free end (thesis Fig. 4.1) hold it inclined and touch calls the grasp bad; further back"
+            " they hold the straight wire behind the bend",
+            minimum=0.0,
+            maximum=0.03,
+        ),
         Param("approach_m", "float", 0.06, "approach height above the grasp", minimum=0.01, maximum=0.2),
         Param("force_n", "float", 3.0, "grip force (a 2 mm wire holds at 1-3 N)", minimum=0.5, maximum=20.0),
         Param("width_m", "float", 0.02, "opening before closing", minimum=0.005, maximum=0.075),
@@ -73,10 +84,20 @@ class GraspWire(MotionSkill, GripperSkill):
     )
 
     def run(
-        self, pose: Any, tip_to_grasp_m: float, approach_m: float, force_n: float, width_m: float, out: str
+        self,
+        pose: Any,
+        tip_to_grasp_m: float,
+        attempt: int,
+        retry_back_m: float,
+        approach_m: float,
+        force_n: float,
+        width_m: float,
+        out: str,
     ) -> Iterator[None]:
         from wiring_bt.motion.kinematics import Unreachable
 
+        if attempt > 1:
+            tip_to_grasp_m += retry_back_m
         wire = getattr(pose, "wire", None)  # a TerminalObservation names its wire
         nominal = self.backend.named_poses().get(f"{wire}.ferrule") if wire else None
         plane_z = float(nominal.matrix()[2, 3]) if nominal is not None else None

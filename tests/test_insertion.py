@@ -192,3 +192,30 @@ def test_a_slip_during_insertion_is_caught_and_the_retry_inserts(tree_file, tmp_
     assert summary["connections"][0]["attempts_by_stage"]["insert until held"] == 2
     assert _clamped("W1", "X1.1")
     assert np.isfinite(summary["connections"][0]["pull_force_n"])
+
+
+@pytest.mark.parametrize(
+    ("shape", "deg", "grasps"),
+    [
+        # A single curve 15 mm behind the ferrule: the first grasp holds the straight wire
+        # behind it, the side camera sees the terminal tilted by the bend, closed loop puts
+        # it in (seed 2000 W3: 35.2° measured).
+        pytest.param("c1", 35.0, 1, marks=pytest.mark.slow),
+        # An s-shape 15-30 mm behind it: the first grasp closes on the bend, which touch
+        # calls bad; the retry grasps 15 mm further back, behind the bend (59 mm out).
+        ("c2", 35.0, 2),
+    ],
+)
+def test_a_bent_free_end_is_inserted_by_closed_loop(tree_file, tmp_path, shape: str, deg: float, grasps: int) -> None:
+    inject = [f"wire_bent:wire=W3,shape={shape},deg={deg:g}"]
+    result, summary = run_connection(tree_file, tmp_path, inject=inject, wire="W3", terminal="X1.3", seed=2000)
+    assert result.status == "SUCCESS", summary["reason"]
+    connection = summary["connections"][0]
+    assert connection["insertion_mode"] == "closed_loop"
+    assert connection["attempts_by_stage"]["grasp until good"] == grasps
+    measured = [e for e in events(tmp_path) if e["event"] == "correct.measured"][-1]
+    if shape == "c1":
+        assert measured["angle_deg"] > 0.8 * deg  # the terminal really came in tilted
+    else:
+        assert measured["distance_mm"] > 55  # held behind the bend
+    assert _clamped("W3", "X1.3")

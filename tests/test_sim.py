@@ -129,7 +129,9 @@ def test_a_bent_wire_keeps_its_shape_at_rest(shape: str) -> None:
         after = wire.centreline()
         assert np.max(np.linalg.norm(after - bent, axis=1)) < 0.003
         tip_off_axis = np.linalg.norm(after[-1, 1:] - [0, 0.5])
-        assert tip_off_axis > 0.015  # really bent (the fault is visible)
+        # Really bent (the fault is visible): c1 turns the last 33 mm by 34°, c2 sets the
+        # terminal 15 mm x sin 34° = 8.5 mm off the wire's line.
+        assert tip_off_axis > (0.015 if shape == "c1" else 0.007)
         heading_deg = np.degrees(np.arccos(np.clip(wire.ferrule_pose()[0, 0], -1, 1)))
         if shape == "c1":
             assert heading_deg > 20  # a single curve turns the ferrule
@@ -140,9 +142,11 @@ def test_a_bent_wire_keeps_its_shape_at_rest(shape: str) -> None:
 
 
 def test_a_bent_wire_on_the_rack_hangs_at_rest_when_the_job_starts() -> None:
-    # Its curve laid in the table's plane, the overhang rolls over to hang; undamped it
-    # swung ±18 mm across the rack for seconds, and the hand camera's views each saw the
-    # ferrule elsewhere (13 mm of triangulation residual at 36.6°, 8 of 12 views).
+    # A wire still swinging after its first 0.3 s is damped to rest before the run: a bend
+    # laid in the table's plane (the fault's first form) rolled over to hang and swung
+    # ±18 mm across the rack for seconds, and the hand camera's views each saw the ferrule
+    # elsewhere (13 mm of triangulation residual at 36.6°, 8 of 12 views). The bend now
+    # droops as laid; either way the terminal hangs still when the job starts.
     straight = World(seed=2000)
     try:
         straight_tip = straight.wire("W3").tip_position()
@@ -153,7 +157,7 @@ def test_a_bent_wire_on_the_rack_hangs_at_rest_when_the_job_starts() -> None:
         wire = world.wire("W3")
         assert wire.max_speed_m_s() < 0.002
         start = wire.tip_position()
-        assert straight_tip[2] - start[2] > 0.01  # the bent overhang hangs down
+        assert straight_tip[2] - start[2] > 0.008  # the bent end hangs down (33 mm x sin 20° = 11 mm)
         world.wait(1.0)
         assert np.linalg.norm(wire.tip_position() - start) < 0.001
     finally:

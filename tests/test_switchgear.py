@@ -30,13 +30,20 @@ root:
       sequence:
         children:
           - subtree: grasp_until_good
-          - correct_pose: {{}}
+          - correct_pose: {admissible}
           - subtree: put_back
 """
 
 
-def run_one_wire(tree_file, tmp_path, wire="W1", seed=0, inject=(), backend_class=PyBulletBackend):
-    path = tree_file(ONE_WIRE.format(switchgear=REPO / "trees" / "switchgear.yaml", wire=wire, seed=seed))
+SWITCHGEAR_ADMITS = "{max_angle_deg: 45.0, max_distance_m: 0.065}"  # trees/switchgear.yaml's correct_pose
+
+
+def run_one_wire(
+    tree_file, tmp_path, wire="W1", seed=0, inject=(), backend_class=PyBulletBackend, admissible=SWITCHGEAR_ADMITS
+):
+    path = tree_file(
+        ONE_WIRE.format(switchgear=REPO / "trees" / "switchgear.yaml", wire=wire, seed=seed, admissible=admissible)
+    )
     options = RunOptions(out_dir=tmp_path / "run", console=None, inject=list(inject))
     result = Runner(prepare(path, options), options).run(backend_factory=backend_class)
     return result, json.loads((tmp_path / "run" / "summary.json").read_text())
@@ -141,9 +148,10 @@ def test_a_displaced_wire_is_found_and_grasped_where_it_really_lies(tree_file, t
 
 
 def test_a_grasp_too_far_back_passes_touch_and_is_refused_by_the_side_camera(tree_file, tmp_path) -> None:
-    # Held 71 mm from the tip the pads feel a wire like any other; correct_pose's side
-    # camera measures it outside the admissible region and the connection fails safely.
-    result, summary = run_one_wire(tree_file, tmp_path, inject=["bad_grasp:wire=W1,mode=long"])
+    # Held 61 mm from the tip the pads feel a wire like any other; correct_pose's side
+    # camera measures it outside the thesis' admissible region (d <= 50 mm, correct_pose's
+    # default; trees/switchgear.yaml's closed loop admits 65 mm) and the connection fails safely.
+    result, summary = run_one_wire(tree_file, tmp_path, inject=["bad_grasp:wire=W1,mode=long"], admissible="{}")
     assert result.status == "FAILURE" and result.exit_code == 1
     (connection,) = summary["connections"]
     assert connection["status"] == "FAILURE" and connection["attempts"] == 1

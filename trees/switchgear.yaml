@@ -48,7 +48,9 @@ subtrees:
         sequence:
           children:
             - detect_terminal: {wire: "{connection.wire}", views: 12, attempt: "{attempt}", out: terminal_pose}
-            - grasp_wire: {pose: "{terminal_pose}", out: grasp_pose}
+            # A later try grasps 15 mm further back: fingers closed on a bend of the free
+            # end (thesis Fig. 4.1, `wire_bent`) hold it inclined, and touch calls that bad.
+            - grasp_wire: {pose: "{terminal_pose}", out: grasp_pose, attempt: "{attempt}", retry_back_m: 0.015}
             - verify_grasp: {}
   wire_it_or_put_it_back:
     selector:
@@ -69,7 +71,7 @@ subtrees:
                         - selector:
                             children:
                               - check: {key: insert_attempt, equals: 1}
-                              - correct_pose: {}
+                              - correct_pose: {max_angle_deg: 45.0, max_distance_m: 0.065}
                         # k_lat: a lateral compliance the thesis' controller lacks (it knows the
                         # hole's pose): here the blocks lie within 1 mm of nominal, twice the
                         # clearance of W2's 4 mm ferrule in its 5 mm hole (README, Insertion).
@@ -93,7 +95,11 @@ subtrees:
                 children:
                   - check: {key: transport_attempt, equals: 1}
                   - wait: {seconds: 2.0}
-            - correct_pose: {}
+            # Closed loop admits more than the thesis' open-loop region (§2.6: ±20°, d ≤ 50 mm):
+            # a bent free end tilts the terminal (C1 35° inserted, seed 2000 W3), and a grasp
+            # further back (the grasp retry's) leaves up to 60 mm out. The insertion retry's
+            # correct_pose admits the same.
+            - correct_pose: {max_angle_deg: 45.0, max_distance_m: 0.065}
   put_back:
     # Down where it was grasped, 3 mm above, and let go: place_wire checks by its own
     # sensing that the arm got there and that the wire left the fingers.
