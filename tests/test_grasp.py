@@ -143,8 +143,8 @@ def test_grasp_creep_survives_a_change_of_the_physics_step(seed: int, wire: str)
     # 0.2 mm in the fingers. The wire's joint gains scale with the step's square
     # (sim.wire.Wire.drive): unscaled, the wire was 11x stiffer at 1/1000 s, and the ferrule
     # moved up to 0.35 mm (seed 2 W1, back at 1/300 s; seeds 0-2, W1/W2) as its bend changed
-    # with the step; scaled, at most 0.16 mm (seed 0 W1 at 1/1000 s). The backend makes this very change while a held
-    # ferrule nears a mouth: 1/1000 s within 15 mm of it.
+    # with the step; scaled, at most 0.16 mm (seed 0 W1 at 1/1000 s). The backend makes this
+    # very change while a held ferrule nears a mouth: 1/1000 s within 15 mm of it.
     world = World(seed=seed)
     try:
         backend = world.backend
@@ -188,10 +188,9 @@ def test_the_fingers_are_one_mechanism_so_a_rolled_wrist_keeps_the_grip() -> Non
         # The squeeze is what both pads bear: each pad alone also carries the friction-locked
         # bend of the held links (measured at rest: 3.25 N on the tactile pad, 2.99 N on the
         # other, since the wire keeps its calibrated softness at the contact step).
-        squeeze = []
+        squeeze, pads = [], (backend.pad_link, backend.right_pad_link)
         for _ in range(20):
             world.tick()
-            pads = (backend.pad_link, backend.right_pad_link)
             squeeze.append(np.mean([sum(c[9] for c in backend._pad_contacts(pad)) for pad in pads]))
         assert float(np.mean(squeeze)) == pytest.approx(3.0, rel=0.08)
     finally:

@@ -203,9 +203,9 @@ def test_a_slip_during_insertion_is_caught_and_the_retry_inserts(tree_file, tmp_
         pytest.param("c1", 35.0, 1, marks=pytest.mark.slow),
         # An s-shape 15-30 mm behind it: the first grasp closes on the bend, which touch
         # calls bad; the retry grasps 15 mm further back, behind the bend (59 mm out).
-        ("c2", 35.0, 2),
+        pytest.param("c2", 35.0, 2, marks=pytest.mark.slow),
     ],
-)
+)  # each about 50 s: `python -m pytest -m slow -k bent` runs them
 def test_a_bent_free_end_is_inserted_by_closed_loop(tree_file, tmp_path, shape: str, deg: float, grasps: int) -> None:
     inject = [f"wire_bent:wire=W3,shape={shape},deg={deg:g}"]
     result, summary = run_connection(tree_file, tmp_path, inject=inject, wire="W3", terminal="X1.3", seed=2000)
