@@ -67,11 +67,11 @@ subtrees:
                     sequence:
                       children:
                         # A later try measures the wire again: the failed push may have
-                        # moved it in the fingers.
+                        # moved it in the fingers. It admits what the transport's admits.
                         - selector:
                             children:
                               - check: {key: insert_attempt, equals: 1}
-                              - correct_pose: {max_angle_deg: 45.0, max_distance_m: 0.065}
+                              - correct_pose: &closed_loop_region {max_angle_deg: 45.0, max_distance_m: 0.065}
                         # k_lat: a lateral compliance the thesis' controller lacks (it knows the
                         # hole's pose): here the blocks lie within 1 mm of nominal, twice the
                         # clearance of W2's 4 mm ferrule in its 5 mm hole (README, Insertion).
@@ -97,9 +97,8 @@ subtrees:
                   - wait: {seconds: 2.0}
             # Closed loop admits more than the thesis' open-loop region (§2.6: ±20°, d ≤ 50 mm):
             # a bent free end tilts the terminal (C1 35° inserted, seed 2000 W3), and a grasp
-            # further back (the grasp retry's) leaves up to 60 mm out. The insertion retry's
-            # correct_pose admits the same.
-            - correct_pose: {max_angle_deg: 45.0, max_distance_m: 0.065}
+            # further back (the grasp retry's) leaves up to 60 mm out.
+            - correct_pose: *closed_loop_region
   put_back:
     # Down where it was grasped, 3 mm above, and let go: place_wire checks by its own
     # sensing that the arm got there and that the wire left the fingers.
