@@ -70,18 +70,19 @@ root:
                     {{pose: "{{terminal_pose}}", out: grasp_pose, attempt: "{{attempt}}", retry_back_m: {retry_back}}}
                 - {verify}
       - correct_pose: {{max_angle_deg: {max_angle}, max_distance_m: {max_distance}}}
-      - insert_wire: {{terminal: {terminal}, mode: {mode}, k_lat: {k_lat}}}
+      - insert_wire: {{terminal: {terminal}, mode: {mode}, k_lat: {k_lat}, search_radius_m: {search}}}
       - verify_connection: {{}}
 """
 
 
-def episode(job: tuple[str, int, float, float]) -> dict:
-    """One insertion episode: the row, its seed, the bend angle (deg, 0: straight), k_lat."""
+def episode(job: tuple[str, int, float, float, float]) -> dict:
+    """One insertion episode: the row, its seed, the bend angle (deg, 0: straight), k_lat and
+    the closed loop's spiral search radius (m)."""
     from sim.backend import PyBulletBackend
     from sim.terminal import ferrule_in_hole
     from wiring_bt.runner import Runner, RunOptions, prepare
 
-    row, seed, bend_deg, k_lat = job
+    row, seed, bend_deg, k_lat, search = job
     wire, terminal = CONNECTIONS[seed % len(CONNECTIONS)]
     inject = []
     mode = "open_loop" if row.startswith("open_loop") else "closed_loop"
@@ -113,6 +114,7 @@ def episode(job: tuple[str, int, float, float]) -> dict:
         terminal=terminal,
         mode=mode,
         k_lat=k_lat,
+        search=search if mode == "closed_loop" else 0.0,
         # Outside the admissible region: the bad grasp is kept and inserted as it is.
         verify="succeed: {}" if out_region else "verify_grasp: {}",
         # Closed loop as trees/switchgear.yaml has it (a bent terminal tilted up to 45°, a
@@ -186,6 +188,13 @@ def main() -> None:
         default=0.0001,
         help="insert_wire's lateral compliance, m/N per period (default: trees/switchgear.yaml's; 0: the thesis')",
     )
+    parser.add_argument(
+        "--search-radius-m",
+        type=float,
+        default=0.0015,
+        help="closed loop: insert_wire's spiral search after a stall at the mouth, m "
+        "(default: trees/switchgear.yaml's; 0: off, the thesis')",
+    )
     args = parser.parse_args()
     rows = [r for r in args.rows.split(",") if r]
     unknown = set(rows) - set(SEED_BASE)
@@ -196,7 +205,7 @@ def main() -> None:
         rng = np.random.default_rng(SEED_BASE[row])
         for k in range(args.episodes):
             bend = float(rng.uniform(5.0, args.max_bend)) if row in ("closed_loop_c1", "closed_loop_c2") else 0.0
-            jobs.append((row, SEED_BASE[row] + k, bend, args.k_lat))
+            jobs.append((row, SEED_BASE[row] + k, bend, args.k_lat, args.search_radius_m))
     results: list[dict] = []
     with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
         for result in tqdm(pool.imap_unordered(episode, jobs), total=len(jobs), desc="episodes", file=sys.stderr):
@@ -238,6 +247,7 @@ def main() -> None:
     if args.force_grasps > 0:
         figures.update(force_mae(args.force_grasps, seed=7))
     figures["k_lat"] = args.k_lat
+    figures["search_radius_m"] = args.search_radius_m
     figures["episodes"] = len(results)
     print(json.dumps(figures))
 

@@ -83,6 +83,9 @@ class CorrectPose(MotionSkill):
         )
         if not ok:
             raise SkillFailure(f"outside the admissible region: {why}")
-        self.motion.hold_wire(measured.distance_m)  # the free end as measured, for path checks
+        # The free end as measured, for path checks: a capsule from the TCP to the measured
+        # tip (a bent end reaches off the fingers' line: a 43° C1 bend put W2's tip 23 mm
+        # beside it, where a capsule along the line would not look).
+        self.motion.hold_wire(measured.distance_m, tip_in_tcp=measured.matrix()[:3, 3])
         self.context.blackboard.set(out_wire, Pose.from_matrix(measured.matrix()))
         self.context.blackboard.set(out, Pose.from_matrix(correction_about_y(measured.angle_rad)))

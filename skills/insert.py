@@ -31,17 +31,22 @@ from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from wiring_bt.backend import Pose
 from wiring_bt.registry import REQUIRED, Param
 
 from .base import SkillFailure, tactile_problem
-from .insert_control import Gains, InsertionController
+from .insert_control import Gains, InsertionController, SpiralSearch
 from .motion import GripperSkill, MotionSkill
 
 TARE_SETTLE_S = 0.3  # still before the pad is tared and the wrist's bias read
 BACK_OFF_SPEED_M_S = 0.01
 TRACE_EVERY = 10  # an insert.trace event (debug) every this many ticks
+# A spiral search has found the hole when the tip is this much deeper than where it stalled
+# (the chamfer is 1.5 mm deep; the stall's measured depth swings about 1 mm as it pulses).
+SEARCH_ENTERED_M = 0.001
+SHORTER_STEPS = 3  # a step too fast for a joint is halved up to this many times
 
 
 def _frame(x: np.ndarray, y: np.ndarray, origin: np.ndarray) -> np.ndarray:
@@ -83,6 +88,35 @@ def tip_depth(hole: np.ndarray, tcp: np.ndarray, wire_in_tcp: np.ndarray) -> flo
     """How far past the mouth the terminal's tip is, along the hole axis, for a TCP pose."""
     tip = (tcp @ wire_in_tcp)[:3, 3]
     return float(hole[:3, 0] @ (tip - hole[:3, 3]))
+
+
+def track_within_speed(servo: Any, target: np.ndarray, tries: int = SHORTER_STEPS) -> np.ndarray:
+    """Track ``target``; a step that would need a joint faster than its limit in one tick
+    (near a singularity a small turn of the tool can) is halved, up to ``tries`` times, along
+    the way from the servo's target to it. Returns the pose tracked, for the controller to
+    go on from.
+
+    Raises:
+        ServoRefused: for any other reason, or still too fast at the shortest step.
+    """
+    from wiring_bt.motion import ServoRefused
+
+    start = servo.target
+    turn = pin.log3(start[:3, :3].T @ target[:3, :3])
+    share = 1.0
+    for attempt in range(tries + 1):
+        step = target.copy()
+        if share < 1.0:
+            step[:3, :3] = start[:3, :3] @ pin.exp3(share * turn)
+            step[:3, 3] = start[:3, 3] + share * (target[:3, 3] - start[:3, 3])
+        try:
+            servo.track(step)
+            return step
+        except ServoRefused as exc:
+            if not exc.too_fast or attempt == tries:
+                raise
+            share /= 2.0
+    raise AssertionError("unreachable")
 
 
 def _beside(weights: str | None, name: str) -> str | None:
@@ -153,6 +187,14 @@ class InsertWire(_HoleSkill):
             maximum=0.05,
         ),
         Param("standoff_m", "float", 0.01, "start with the tip this far before the mouth", minimum=0.002, maximum=0.05),
+        Param(
+            "approach_above_m",
+            "float",
+            0.06,
+            "come down onto the hole's axis from this far above it (0: straight there)",
+            minimum=0.0,
+            maximum=0.2,
+        ),
         Param("roll_deg", "float", 0.0, "turn of the hand about the hole axis", minimum=-90.0, maximum=90.0),
         Param("speed_m_s", "float", 0.005, "open loop: push speed along the hole axis", minimum=0.0005, maximum=0.05),
         Param("timeout_s", "float", 20.0, "give up after this long pushing", minimum=0.5),
@@ -200,6 +242,33 @@ class InsertWire(_HoleSkill):
             minimum=0.0,
             maximum=0.001,
         ),
+        Param(
+            "search_radius_m",
+            "float",
+            0.0,
+            "closed loop: a push stalled at the mouth sweeps a spiral this far about the axis "
+            "for the hole (not in the thesis, which knows the hole's pose; 0: off)",
+            minimum=0.0,
+            maximum=0.005,
+        ),
+        Param(
+            "search_pitch_m",
+            "float",
+            0.0006,
+            "the spiral's pitch, m (under twice the ferrule's clearance in the hole)",
+            minimum=0.0001,
+            maximum=0.005,
+        ),
+        Param("search_speed_m_s", "float", 0.003, "the spiral's speed across the axis", minimum=0.0005, maximum=0.02),
+        Param("search_after_s", "float", 0.5, "pushed back at the mouth this long: search", minimum=0.05),
+        Param(
+            "search_within_m",
+            "float",
+            0.004,
+            "a stall counts as at the mouth with the tip less than this far in (its measured depth)",
+            minimum=0.0,
+            maximum=0.05,
+        ),
         Param("window_s", "float", _GAINS.window_s, "Δ_t, the integrals' window, s", minimum=0.01),
         Param("ball_rho", "float", _GAINS.ball_rho, "ε_ρr, N", minimum=0.0),
         Param("ball_theta", "float", _GAINS.ball_theta, "ε_θy = ε_θz, N", minimum=0.0),
@@ -223,6 +292,7 @@ class InsertWire(_HoleSkill):
         wire_in_gripper: Any,
         depth_m: float,
         standoff_m: float,
+        approach_above_m: float,
         roll_deg: float,
         speed_m_s: float,
         timeout_s: float,
@@ -230,6 +300,11 @@ class InsertWire(_HoleSkill):
         collision_n: float,
         stall_s: float,
         buckle_m: float,
+        search_radius_m: float,
+        search_pitch_m: float,
+        search_speed_m_s: float,
+        search_after_s: float,
+        search_within_m: float,
         weights: str,
         out: str,
         **gains: float,
@@ -245,8 +320,19 @@ class InsertWire(_HoleSkill):
         goal = aligned_tcp(hole, wire, depth_m, math.radians(roll_deg))
         clear = start.copy()
         clear[:3, 3] -= hole[:3, 0] * 0.03
+        above = clear.copy()
+        above[2, 3] += approach_above_m
         try:
-            yield from self.follow(self.motion.move_to_pose(clear))
+            # Down onto the hole's axis from above: the wire's tail behind the fingers (tipped
+            # down by as much as the hand is tipped up for a bent end) then passes over what
+            # the hand passed over. Straight from the side camera, a 32–43° C1 bend dragged
+            # W2's tail over the rack's corner, which turned the wire in the fingers by up
+            # to 25° after it was measured (seeds 2020, 2023, 2044 of benchmarks/insert.py).
+            if approach_above_m > 0:
+                yield from self.follow(self.motion.move_to_pose(above))
+                yield from self.follow(self.motion.move_linear(clear, speed_m_s=0.05))
+            else:
+                yield from self.follow(self.motion.move_to_pose(clear))
             yield from self.follow(self.motion.move_linear(start, speed_m_s=0.03))
         except Unreachable as exc:
             raise SkillFailure(f"cannot reach terminal {terminal}: {exc.reason}") from None
@@ -269,6 +355,9 @@ class InsertWire(_HoleSkill):
         target = start.copy()
         peak_n, best_depth, best_since, stall_peak_n = 0.0, -standoff_m, began_s, 0.0
         loaded_from: float | None = None  # tool depth where the latest lateral load began
+        search: SpiralSearch | None = None  # sweeping for the hole after a stall at the mouth
+        search_from, searched_m = 0.0, None  # the depth it began at; how far off it found the hole
+        across = np.array([hole[:3, 1], hole[:3, 2]])  # ȳ_h, z̄_h
         result = "timeout"
         step = None
         ticks = 0
@@ -330,6 +419,48 @@ class InsertWire(_HoleSkill):
                             result = "done"
                             break
                         target = step.target
+                        if search is not None:
+                            if depth > search_from + SEARCH_ENTERED_M:  # the tip dropped in: stay here
+                                searched_m = float(np.linalg.norm(search.offset()))
+                                self.context.events.emit(
+                                    "insert.search",
+                                    node_path=self.node_path,
+                                    found=True,
+                                    offset_mm=round(1000 * searched_m, 2),
+                                    depth_mm=round(1000 * depth, 2),
+                                )
+                                search, best_depth, best_since = None, depth, self.clock.now_s
+                            else:
+                                move = search.step()
+                                if move is None:
+                                    result = (
+                                        f"collision: stalled {1000 * (depth_m - depth):.1f} mm short of depth at "
+                                        f"the mouth, pushed back with up to {stall_peak_n:.1f} N; a spiral "
+                                        f"{1000 * search_radius_m:g} mm about the axis did not find the hole"
+                                    )
+                                    break
+                                target = target.copy()
+                                target[:3, 3] += move @ across
+                                best_since = self.clock.now_s  # the spiral's length bounds the search
+                        elif (
+                            search_radius_m > 0
+                            and searched_m is None
+                            and depth < search_within_m
+                            and self.clock.now_s - best_since > search_after_s
+                            and stall_peak_n > gains["ball_rho"]
+                        ):
+                            search, search_from = (
+                                SpiralSearch(search_pitch_m, search_radius_m, search_speed_m_s, self.clock.period_s),
+                                best_depth,
+                            )
+                            searched_m = -1.0  # one search per insertion
+                            self.context.events.emit(
+                                "insert.search",
+                                node_path=self.node_path,
+                                found=False,
+                                depth_mm=round(1000 * depth, 2),
+                                pushed_n=round(stall_peak_n, 2),
+                            )
                     else:
                         advance = min(
                             speed_m_s * self.clock.period_s, max(0.0, depth_m - tip_depth(hole, target, wire))
@@ -365,7 +496,7 @@ class InsertWire(_HoleSkill):
                         result = f"timeout: {timeout_s:g} s, the tip {1000 * depth:.1f} mm in of {1000 * depth_m:.1f}"
                         break
                     try:
-                        servo.track(target)
+                        target = track_within_speed(servo, target)
                     except ServoRefused as exc:  # the controller asked for a step the arm cannot keep
                         result = f"the servo refused the controller's step: {exc.reason}"
                         break
@@ -380,6 +511,8 @@ class InsertWire(_HoleSkill):
             "insert_s": round(self.clock.now_s - began_s, 2),
             "peak_force_n": round(peak_n, 2),
         }
+        if searched_m is not None:  # a spiral search ran: how far off the axis it found the hole (-1: not)
+            row["search_offset_mm"] = round(1000 * searched_m, 2) if searched_m >= 0 else None
         self.context.events.emit(
             "insert.result",
             node_path=self.node_path,

@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Gains", "InsertionController", "Step", "sat"]
+__all__ = ["Gains", "InsertionController", "SpiralSearch", "Step", "sat"]
 
 
 def sat(x: float, low: float, high: float) -> float:
@@ -181,3 +181,41 @@ class InsertionController:
         total = np.clip(self.lateral_m + move, -g.lateral_range_m, g.lateral_range_m)
         move, self.lateral_m = total - self.lateral_m, total
         return move
+
+
+@dataclass
+class SpiralSearch:
+    """A lateral search for a hole the push stalled beside: an Archimedean spiral about
+    where it stalled, r = p φ / 2π in the hole's (ȳ_h, z̄_h) plane, traced at ``speed_m_s``
+    out to ``radius_m`` (not in the thesis, which knows the hole's pose; §4.5).
+
+    The industrial answer to a hole known less well than its clearance (here ±1 mm against
+    0.5 mm for a 4 mm ferrule in a 5 mm hole): the controller keeps pressing along the axis
+    while the tool sweeps across it, and the tip drops in where the bore is. With a pitch
+    under twice the clearance every point of the disc lies within half a pitch of the path.
+    ``step`` gives each period's lateral move, None once the spiral is spent."""
+
+    pitch_m: float
+    radius_m: float
+    speed_m_s: float
+    period_s: float
+    phi: float = 0.0
+
+    def offset(self, phi: float | None = None) -> np.ndarray:
+        """The spiral's point at angle ``phi`` (now, by default), m along (ȳ_h, z̄_h)."""
+        phi = self.phi if phi is None else phi
+        r = self.pitch_m * phi / (2.0 * math.pi)
+        return np.array([r * math.cos(phi), r * math.sin(phi)])
+
+    def step(self) -> np.ndarray | None:
+        """This period's move along (ȳ_h, z̄_h), m: an arc of ``speed_m_s`` × T."""
+        a = self.pitch_m / (2.0 * math.pi)
+        if a * self.phi >= self.radius_m:
+            return None
+        before, arc = self.offset(), self.speed_m_s * self.period_s
+        # ds = sqrt(r² + a²) dφ at the start of the step; then scaled so that the chord is
+        # the arc (the tighter first turns would otherwise run up to 6 % fast).
+        d_phi = arc / math.hypot(a * self.phi, a)
+        chord = float(np.linalg.norm(self.offset(self.phi + d_phi) - before))
+        self.phi = min(self.phi + d_phi * arc / chord, self.radius_m / a)
+        return self.offset() - before

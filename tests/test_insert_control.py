@@ -7,8 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from skills.insert import aligned_tcp, tip_depth
-from skills.insert_control import Gains, InsertionController, sat
+from skills.insert import aligned_tcp, tip_depth, track_within_speed
+from skills.insert_control import Gains, InsertionController, SpiralSearch, _rotation, sat
+from wiring_bt.motion import ServoRefused
 
 
 def _hole() -> np.ndarray:
@@ -179,3 +180,58 @@ def test_the_lateral_compliance_is_off_by_default_and_moves_along_the_force_beyo
     for _ in range(10):
         controller.step(lateral, tool)
     assert controller.lateral_m == pytest.approx([0.0001, 0.0])
+
+
+def test_the_spiral_search_sweeps_the_disc_at_its_speed_and_stops_at_its_radius() -> None:
+    search = SpiralSearch(pitch_m=0.0006, radius_m=0.0015, speed_m_s=0.003, period_s=0.01)
+    path, moves = [search.offset()], []
+    while (move := search.step()) is not None:
+        moves.append(move)
+        path.append(search.offset())
+        assert len(moves) < 10_000
+    path = np.array(path)
+    np.testing.assert_allclose(np.sum(moves, axis=0), path[-1], atol=1e-12)  # the moves add up
+    assert np.linalg.norm(path[-1]) == pytest.approx(0.0015)  # it ends on its radius ...
+    assert search.step() is None  # ... and stays spent
+    lengths = np.linalg.norm(moves, axis=1)
+    assert lengths.max() <= 0.003 * 0.01 * 1.001  # never faster than its speed
+    assert np.median(lengths) == pytest.approx(0.003 * 0.01, rel=0.01)
+    # Every point of the disc inside the last turn lies within half a pitch of the path
+    # (a 4 mm ferrule in a 5 mm hole has 0.5 mm of clearance each way).
+    grid = np.stack(np.meshgrid(*[np.linspace(-0.0009, 0.0009, 37)] * 2), axis=-1).reshape(-1, 2)
+    grid = grid[np.linalg.norm(grid, axis=1) <= 0.0009]
+    nearest = np.min(np.linalg.norm(grid[:, None, :] - path[None, :, :], axis=2), axis=1)
+    assert nearest.max() <= 0.0003 + 1e-6
+
+
+class _Servo:
+    """Refuses, as too fast, any step longer than ``longest_m`` from its target."""
+
+    def __init__(self, longest_m: float, too_fast: bool = True) -> None:
+        self.target, self.longest_m, self.too_fast = np.eye(4), longest_m, too_fast
+        self.tried: list[float] = []
+
+    def track(self, pose: np.ndarray) -> None:
+        step = float(np.linalg.norm(pose[:3, 3] - self.target[:3, 3]))
+        self.tried.append(step)
+        if step > self.longest_m:
+            raise ServoRefused(f"a step of {1000 * step:.2f} mm", too_fast=self.too_fast)
+        self.target = pose
+
+
+def test_a_step_too_fast_for_a_joint_is_halved_along_the_way_and_other_refusals_stand() -> None:
+    target = np.eye(4)
+    target[:3, :3] = _rotation(np.array([0.0, 0.0, 1.0]), 0.004)
+    target[:3, 3] = [0.0004, 0.0, 0.0]
+    servo = _Servo(longest_m=0.00015)
+    tracked = track_within_speed(servo, target)
+    assert servo.tried == pytest.approx([0.0004, 0.0002, 0.0001])
+    np.testing.assert_allclose(tracked[:3, 3], [0.0001, 0.0, 0.0])  # a quarter of the way ...
+    np.testing.assert_allclose(tracked[:3, :3], _rotation(np.array([0.0, 0.0, 1.0]), 0.001), atol=1e-12)  # ... turned
+    assert np.array_equal(servo.target, tracked)
+    with pytest.raises(ServoRefused):  # still too fast at the shortest step (an eighth)
+        track_within_speed(_Servo(longest_m=0.00001), target)
+    other = _Servo(longest_m=0.0, too_fast=False)  # not a joint's speed: no shorter step
+    with pytest.raises(ServoRefused):
+        track_within_speed(other, target)
+    assert len(other.tried) == 1

@@ -75,7 +75,10 @@ subtrees:
                         # k_lat: a lateral compliance the thesis' controller lacks (it knows the
                         # hole's pose): here the blocks lie within 1 mm of nominal, twice the
                         # clearance of W2's 4 mm ferrule in its 5 mm hole (README, Insertion).
-                        - insert_wire: {terminal: "{connection.terminal}", mode: closed_loop, k_lat: 0.0001}
+                        # search_radius_m: a push stalled at the mouth sweeps a spiral that far
+                        # about the axis for the hole, still pressing (not in the thesis either).
+                        - insert_wire:
+                            {terminal: "{connection.terminal}", mode: closed_loop, k_lat: 0.0001, search_radius_m: 0.0015}
                         - verify_connection: {}
         - force_failure: {child: {subtree: put_back}}
   to_the_side_camera:

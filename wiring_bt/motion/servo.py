@@ -40,7 +40,13 @@ GAIN_PER_S = 20.0  # 1/s: a 50 ms time constant (10 and 30 gave 0.07 and 0.02 mm
 
 
 class ServoRefused(MotionRefused):
-    """A servo target the servo will not take; ``reason`` says why. The previous target stays."""
+    """A servo target the servo will not take; ``reason`` says why. The previous target stays.
+    ``too_fast``: only because a joint would have to move faster than its limit within the
+    tick (a shorter step toward the same target may be taken)."""
+
+    def __init__(self, reason: str, too_fast: bool = False):
+        super().__init__(reason)
+        self.too_fast = too_fast
 
 
 @dataclass(frozen=True)
@@ -162,7 +168,8 @@ class CartesianServo:
         if abs(rate[worst]) > limits.velocity[worst]:
             raise ServoRefused(
                 f"joint {worst + 1} would have to move {abs(rate[worst]):.2f} rad/s for this step "
-                f"(limit {limits.velocity[worst]:.2f}): near a singularity or a joint limit"
+                f"(limit {limits.velocity[worst]:.2f}): near a singularity or a joint limit",
+                too_fast=True,
             )
         self._target = target.copy()
         self._goal_rate = rate
