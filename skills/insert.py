@@ -44,8 +44,11 @@ TARE_SETTLE_S = 0.3  # still before the pad is tared and the wrist's bias read
 BACK_OFF_SPEED_M_S = 0.01
 TRACE_EVERY = 10  # an insert.trace event (debug) every this many ticks
 # A spiral search has found the hole when the tip is this much deeper than where it stalled
-# (the chamfer is 1.5 mm deep; the stall's measured depth swings about 1 mm as it pulses).
-SEARCH_ENTERED_M = 0.001
+# (the chamfer is 1.5 mm deep: at 1 mm, a ferrule that had slid down the funnel counted as
+# in, and stalled again on the bore's edge, W2 with X1.2 2.6 mm off); caught again less
+# deep than SEARCH_RESUME_M past where it stalled, the spiral goes on.
+SEARCH_ENTERED_M = 0.002
+SEARCH_RESUME_M = 0.004
 SHORTER_STEPS = 3  # a step too fast for a joint is halved up to this many times
 
 
@@ -355,7 +358,8 @@ class InsertWire(_HoleSkill):
         target = start.copy()
         peak_n, best_depth, best_since, stall_peak_n = 0.0, -standoff_m, began_s, 0.0
         loaded_from: float | None = None  # tool depth where the latest lateral load began
-        search: SpiralSearch | None = None  # sweeping for the hole after a stall at the mouth
+        search: SpiralSearch | None = None  # for the hole, after a stall at the mouth
+        sweeping = False  # along the spiral now (else stopped where the tip dropped in)
         search_from, searched_m = 0.0, None  # the depth it began at; how far off it found the hole
         across = np.array([hole[:3, 1], hole[:3, 2]])  # ȳ_h, z̄_h
         result = "timeout"
@@ -419,17 +423,12 @@ class InsertWire(_HoleSkill):
                             result = "done"
                             break
                         target = step.target
-                        if search is not None:
+                        stalled = self.clock.now_s - best_since > search_after_s and stall_peak_n > gains["ball_rho"]
+                        if sweeping and search is not None:
                             if depth > search_from + SEARCH_ENTERED_M:  # the tip dropped in: stay here
-                                searched_m = float(np.linalg.norm(search.offset()))
-                                self.context.events.emit(
-                                    "insert.search",
-                                    node_path=self.node_path,
-                                    found=True,
-                                    offset_mm=round(1000 * searched_m, 2),
-                                    depth_mm=round(1000 * depth, 2),
-                                )
-                                search, best_depth, best_since = None, depth, self.clock.now_s
+                                sweeping, searched_m = False, float(np.linalg.norm(search.offset()))
+                                best_depth, best_since = depth, self.clock.now_s
+                                self._search_event(found=True, offset_mm=1000 * searched_m, depth_mm=1000 * depth)
                             else:
                                 move = search.step()
                                 if move is None:
@@ -442,25 +441,17 @@ class InsertWire(_HoleSkill):
                                 target = target.copy()
                                 target[:3, 3] += move @ across
                                 best_since = self.clock.now_s  # the spiral's length bounds the search
-                        elif (
-                            search_radius_m > 0
-                            and searched_m is None
-                            and depth < search_within_m
-                            and self.clock.now_s - best_since > search_after_s
-                            and stall_peak_n > gains["ball_rho"]
-                        ):
-                            search, search_from = (
-                                SpiralSearch(search_pitch_m, search_radius_m, search_speed_m_s, self.clock.period_s),
-                                best_depth,
+                        elif search is not None and stalled and depth < search_from + SEARCH_RESUME_M:
+                            # Caught again, not much deeper: it had slid down the funnel, not into
+                            # the bore. The spiral goes on from where it stopped.
+                            sweeping, search_from = True, best_depth
+                            self._search_event(found=False, depth_mm=1000 * depth, pushed_n=stall_peak_n)
+                        elif search is None and search_radius_m > 0 and depth < search_within_m and stalled:
+                            search = SpiralSearch(
+                                search_pitch_m, search_radius_m, search_speed_m_s, self.clock.period_s
                             )
-                            searched_m = -1.0  # one search per insertion
-                            self.context.events.emit(
-                                "insert.search",
-                                node_path=self.node_path,
-                                found=False,
-                                depth_mm=round(1000 * depth, 2),
-                                pushed_n=round(stall_peak_n, 2),
-                            )
+                            sweeping, search_from, searched_m = True, best_depth, -1.0
+                            self._search_event(found=False, depth_mm=1000 * depth, pushed_n=stall_peak_n)
                     else:
                         advance = min(
                             speed_m_s * self.clock.period_s, max(0.0, depth_m - tip_depth(hole, target, wire))
@@ -534,6 +525,13 @@ class InsertWire(_HoleSkill):
                 "hole": Pose.from_matrix(hole),
                 "wire_in_gripper": Pose.from_matrix(wire),
             },
+        )
+
+    def _search_event(self, found: bool, depth_mm: float, **fields: float) -> None:
+        """insert.search: a spiral search began (or went on), or found the hole."""
+        rounded = {key: round(float(value), 2) for key, value in fields.items()}
+        self.context.events.emit(
+            "insert.search", node_path=self.node_path, found=found, depth_mm=round(depth_mm, 2), **rounded
         )
 
     def _settle(self, servo: Any) -> Iterator[None]:

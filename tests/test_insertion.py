@@ -88,6 +88,24 @@ def test_a_hole_off_its_nominal_pose_is_found_by_touch(tree_file, tmp_path) -> N
     assert Inspected.final["held"] is None  # let go
 
 
+@pytest.mark.slow  # about 60 s: `python -m pytest -m slow` runs it
+def test_a_hole_beyond_the_funnels_reach_is_found_by_the_spiral_search(tree_file, tmp_path) -> None:
+    # W2's 4 mm ferrule has 0.5 mm of clearance in its hole; the 1.5 mm funnel and the lateral
+    # compliance took X1.2 moved 2.3 mm on seed 0, not 2.5 mm: without the search all three
+    # tries stalled (at 6.5, 7.5 and 2.2 mm; the switchgear tree with search_radius_m: 0).
+    # With it, the first try stalls at the mouth, sweeps, and goes in 1.1 mm from there.
+    inject = ["hole_misaligned:mm=2.5,terminal=X1.2"]
+    result, summary = run_connection(tree_file, tmp_path, inject=inject, wire="W2", terminal="X1.2")
+    assert result.status == "SUCCESS", summary["reason"]
+    (row,) = summary["connections"]
+    assert row["attempts_by_stage"]["insert until held"] == 1
+    searches = [e for e in events(tmp_path) if e["event"] == "insert.search"]
+    assert [e["found"] for e in searches] == [False, True], searches  # stalled, swept, found
+    assert 0.3 < searches[-1]["offset_mm"] <= 1.5  # off where it stalled, within the spiral
+    assert _clamped("W2", "X1.2")
+    assert Inspected.final["held"] is None
+
+
 @pytest.mark.slow  # 60-70 s: `python -m pytest -m slow` runs it
 def test_a_misalignment_beyond_what_contact_corrects_fails_on_the_collision_and_puts_the_wire_back(
     tree_file, tmp_path
