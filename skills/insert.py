@@ -211,6 +211,14 @@ class InsertWire(_HoleSkill):
             minimum=0.1,
             maximum=50.0,
         ),
+        Param(
+            "collision_frames",
+            "int",
+            3,
+            "open loop: that many 25 ms frames on end above collision_n make a collision",
+            minimum=1,
+            maximum=40,
+        ),
         Param("stall_s", "float", 2.0, "pushed back without progress this long: a collision", minimum=0.1),
         Param(
             "buckle_m",
@@ -301,6 +309,7 @@ class InsertWire(_HoleSkill):
         timeout_s: float,
         max_force_n: float,
         collision_n: float,
+        collision_frames: int,
         stall_s: float,
         buckle_m: float,
         search_radius_m: float,
@@ -358,6 +367,7 @@ class InsertWire(_HoleSkill):
         target = start.copy()
         peak_n, best_depth, best_since, stall_peak_n = 0.0, -standoff_m, began_s, 0.0
         loaded_from: float | None = None  # tool depth where the latest lateral load began
+        above = 0  # frames on end the collision regressor has read more than collision_n
         search: SpiralSearch | None = None  # for the hole, after a stall at the mouth
         sweeping = False  # along the spiral now (else stopped where the tip dropped in)
         search_from, searched_m = 0.0, None  # the depth it began at; how far off it found the hole
@@ -396,10 +406,12 @@ class InsertWire(_HoleSkill):
                         break
                     if collision_model is not None and new_frame:
                         magnitude = float(predict(collision_model, estimator.latest[None])[0, 0])
-                        if magnitude > collision_n:
+                        above = above + 1 if magnitude > collision_n else 0
+                        if above >= collision_frames:
                             result = (
                                 f"collision: the collision regressor reads {magnitude:.1f} N "
-                                f"(more than {collision_n:g} N), the tip {1000 * depth:.1f} mm in"
+                                f"(more than {collision_n:g} N, {above} frames on end), the tip "
+                                f"{1000 * depth:.1f} mm in"
                             )
                             break
                     ticks += 1

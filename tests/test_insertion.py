@@ -125,6 +125,45 @@ def test_a_misalignment_beyond_what_contact_corrects_fails_on_the_collision_and_
     assert truth[("W1", "X1.1")].depth_m < 0.0  # never went in
 
 
+OPEN_LOOP = """
+version: 1
+name: open_loop
+backend: {{kind: pybullet, scene: switchgear, seed: {seed}}}
+root:
+  sequence:
+    children:
+      - detect_terminal: {{wire: {wire}, views: 12, out: terminal_pose}}
+      - grasp_wire: {{pose: "{{terminal_pose}}", out: grasp_pose}}
+      - verify_grasp: {{}}
+      - correct_pose: {{}}
+      - insert_wire: {{terminal: {terminal}, mode: open_loop}}
+      - verify_connection: {{}}
+"""
+
+
+def test_open_loop_stops_on_a_collision_the_regressor_reads(tree_file, tmp_path) -> None:
+    # Open loop (thesis §2.5.5) pushes straight in; with the hole 8 mm off, the ferrule meets
+    # the block's face and the collision regressor, not the force limit, stops it.
+    text = OPEN_LOOP.format(seed=0, wire="W1", terminal="X1.1")
+    result, summary = run_connection(tree_file, tmp_path, inject=["hole_misaligned:mm=8,terminal=X1.1"], text=text)
+    assert result.status == "FAILURE"
+    assert "collision: the collision regressor reads" in summary["reason"], summary["reason"]
+    (done,) = [e for e in events(tmp_path) if e["event"] == "insert.result"]
+    assert done["row"]["insertion_mode"] == "open_loop" and done["row"]["peak_force_n"] < 6.0
+    assert Inspected.final[("W1", "X1.1")].depth_m < 0.0  # it never went in
+    assert Inspected.final["held"] == "W1"  # backed out, still holding it
+
+
+@pytest.mark.slow  # about 40 s: `python -m pytest -m slow` runs it
+def test_open_loop_inserts_in_the_admissible_region_rubbing_and_all(tree_file, tmp_path) -> None:
+    # benchmarks/insert.py's open_loop_in_region seed 4000: W2's 4 mm ferrule in X1.2. With one
+    # frame above collision_n enough to stop, it stopped 9.7 mm before the mouth (the regressor
+    # read 2.0 N on the third frame of the push, nothing touching the wire).
+    result, summary = run_connection(tree_file, tmp_path, text=OPEN_LOOP.format(seed=4000, wire="W2", terminal="X1.2"))
+    assert result.status == "SUCCESS", summary["reason"]
+    assert _clamped("W2", "X1.2")
+
+
 def test_a_tactile_dropout_during_insertion_stops_it_naming_the_sensor(tree_file, tmp_path) -> None:
     result, summary = run_connection(tree_file, tmp_path, inject=["tactile_dropout:during=insertion"])
     assert result.status == "FAILURE"
