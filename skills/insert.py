@@ -456,7 +456,7 @@ class InsertWire(_HoleSkill):
                         elif search is not None and stalled and depth < search_from + SEARCH_RESUME_M:
                             # Caught again, not much deeper: it had slid down the funnel, not into
                             # the bore. The spiral goes on from where it stopped.
-                            sweeping, search_from = True, best_depth
+                            sweeping, search_from, searched_m = True, best_depth, -1.0
                             self._search_event(found=False, depth_mm=1000 * depth, pushed_n=stall_peak_n)
                         elif search is None and search_radius_m > 0 and depth < search_within_m and stalled:
                             search = SpiralSearch(
