@@ -367,10 +367,10 @@ class InsertWire(_HoleSkill):
         target = start.copy()
         peak_n, best_depth, best_since, stall_peak_n = 0.0, -standoff_m, began_s, 0.0
         loaded_from: float | None = None  # tool depth where the latest lateral load began
-        above = 0  # frames on end the collision regressor has read more than collision_n
+        over_run = 0  # frames on end the collision regressor has read more than collision_n
         search: SpiralSearch | None = None  # for the hole, after a stall at the mouth
         sweeping = False  # along the spiral now (else stopped where the tip dropped in)
-        search_from, searched_m = 0.0, None  # the depth it began at; how far off it found the hole
+        search_from, found_m = 0.0, None  # the depth it began at; how far off it found the hole
         across = np.array([hole[:3, 1], hole[:3, 2]])  # ȳ_h, z̄_h
         result = "timeout"
         step = None
@@ -406,11 +406,11 @@ class InsertWire(_HoleSkill):
                         break
                     if collision_model is not None and new_frame:
                         magnitude = float(predict(collision_model, estimator.latest[None])[0, 0])
-                        above = above + 1 if magnitude > collision_n else 0
-                        if above >= collision_frames:
+                        over_run = over_run + 1 if magnitude > collision_n else 0
+                        if over_run >= collision_frames:
                             result = (
                                 f"collision: the collision regressor reads {magnitude:.1f} N "
-                                f"(more than {collision_n:g} N, {above} frames on end), the tip "
+                                f"(more than {collision_n:g} N, {over_run} frames on end), the tip "
                                 f"{1000 * depth:.1f} mm in"
                             )
                             break
@@ -438,9 +438,9 @@ class InsertWire(_HoleSkill):
                         stalled = self.clock.now_s - best_since > search_after_s and stall_peak_n > gains["ball_rho"]
                         if sweeping and search is not None:
                             if depth > search_from + SEARCH_ENTERED_M:  # the tip dropped in: stay here
-                                sweeping, searched_m = False, float(np.linalg.norm(search.offset()))
+                                sweeping, found_m = False, float(np.linalg.norm(search.offset()))
                                 best_depth, best_since = depth, self.clock.now_s
-                                self._search_event(found=True, offset_mm=1000 * searched_m, depth_mm=1000 * depth)
+                                self._search_event(found=True, offset_mm=1000 * found_m, depth_mm=1000 * depth)
                             else:
                                 move = search.step()
                                 if move is None:
@@ -456,13 +456,13 @@ class InsertWire(_HoleSkill):
                         elif search is not None and stalled and depth < search_from + SEARCH_RESUME_M:
                             # Caught again, not much deeper: it had slid down the funnel, not into
                             # the bore. The spiral goes on from where it stopped.
-                            sweeping, search_from, searched_m = True, best_depth, -1.0
+                            sweeping, search_from, found_m = True, best_depth, None
                             self._search_event(found=False, depth_mm=1000 * depth, pushed_n=stall_peak_n)
                         elif search is None and search_radius_m > 0 and depth < search_within_m and stalled:
                             search = SpiralSearch(
                                 search_pitch_m, search_radius_m, search_speed_m_s, self.clock.period_s
                             )
-                            sweeping, search_from, searched_m = True, best_depth, -1.0
+                            sweeping, search_from = True, best_depth
                             self._search_event(found=False, depth_mm=1000 * depth, pushed_n=stall_peak_n)
                     else:
                         advance = min(
@@ -514,8 +514,8 @@ class InsertWire(_HoleSkill):
             "insert_s": round(self.clock.now_s - began_s, 2),
             "peak_force_n": round(peak_n, 2),
         }
-        if searched_m is not None:  # a spiral search ran: how far off the axis it found the hole (-1: not)
-            row["search_offset_mm"] = round(1000 * searched_m, 2) if searched_m >= 0 else None
+        if search is not None:  # a spiral search ran: how far off the axis it found the hole (None: not)
+            row["search_offset_mm"] = None if found_m is None else round(1000 * found_m, 2)
         self.context.events.emit(
             "insert.result",
             node_path=self.node_path,
