@@ -10,14 +10,17 @@ hole's axis a little before its mouth, tares the pad, and then pushes it in:
   ball.
 - ``open_loop`` (§2.5.5): straight along the hole axis at a constant speed, watched by the
   collision regressor (an MLP from one tactile frame to the magnitude of the force on the
-  wire, trained with the force RNN): rubbing inside the hole reads below ``collision_n``
-  and the push goes on; above it, a collision.
+  wire, trained with the force RNN) at the mouth, where a ferrule that misses the hole
+  meets the block's face: above ``collision_n`` for ``collision_frames`` frames on end
+  there, a collision. Past the mouth (``collision_within_m``) the ferrule is in the hole
+  and what the regressor reads is rubbing, as high as a collision for a thick ferrule
+  bent onto a wall: the push goes on.
 
 Both fail, after backing out to where they started, with the reason: the tactile sensor
 silent or NaN (nothing is pushed blind), a force beyond ``max_force_n``, the push stalled
 against something (a collision the controller cannot resolve), the wire bowing between
-fingers and hole (buckling: the tool went on under a lasting load across the hole), or the
-timeout. Everything they judge by is the robot's own sensing: encoders, pad, wrist.
+fingers and hole (buckling: the tool went on under a lasting load across the hole and back
+along it), or the timeout. Everything they judge by is the robot's own sensing: encoders, pad, wrist.
 
 ``verify_connection`` pulls the wire back gently with the fingers still closed: a clamped
 ferrule holds, and the wrist feels the pull; a loose one comes along and the wrist feels
@@ -219,12 +222,22 @@ class InsertWire(_HoleSkill):
             minimum=1,
             maximum=40,
         ),
+        Param(
+            "collision_within_m",
+            "float",
+            0.0025,
+            "open loop: the collision regressor judges the push while the tip is short of this far "
+            "past the mouth, where a ferrule meets the block's face (deeper, what it reads is the "
+            "ferrule rubbing inside the hole)",
+            minimum=0.0,
+            maximum=0.05,
+        ),
         Param("stall_s", "float", 2.0, "pushed back without progress this long: a collision", minimum=0.1),
         Param(
             "buckle_m",
             "float",
             0.004,
-            "tool travel under a lasting lateral load that is buckling (the wire bowing)",
+            "tool travel under a lasting load across the hole and back along it that is buckling (the wire bowing)",
             minimum=0.0005,
         ),
         Param("f_r", "float", _GAINS.f_r, "f_r*, equilibrium contact force along the hole axis, N", minimum=0.0),
@@ -310,6 +323,7 @@ class InsertWire(_HoleSkill):
         max_force_n: float,
         collision_n: float,
         collision_frames: int,
+        collision_within_m: float,
         stall_s: float,
         buckle_m: float,
         search_radius_m: float,
@@ -406,7 +420,17 @@ class InsertWire(_HoleSkill):
                         break
                     if collision_model is not None and new_frame:
                         magnitude = float(predict(collision_model, estimator.latest[None])[0, 0])
-                        over_run = over_run + 1 if magnitude > collision_n else 0
+                        # A ferrule that misses the hole meets the block's face at the mouth,
+                        # and a blocked wire reads there at once. Past the mouth the regressor
+                        # reads the ferrule rubbing inside the hole, as high as a collision: W2's
+                        # 4 mm ferrule in a hole 0.8-1.2 mm off, its wire bent onto a wall, read
+                        # 1-4.1 N (up to 7 frames above 3.3 N) and went in, clamped, where a
+                        # ferrule on the face read 3.3-4.4 N from 1.5 mm of tool depth on
+                        # (benchmarks/insert.py open_loop_in_region seeds 4021, 4042, 4045; the
+                        # face: X1.1 8 mm off, X1.2 2.5 and 5 mm off). Deeper, a jam is left to
+                        # the force limit, the buckling watch and the pull test.
+                        at_mouth = depth < collision_within_m
+                        over_run = over_run + 1 if magnitude > collision_n and at_mouth else 0
                         if over_run >= collision_frames:
                             result = (
                                 f"collision: the collision regressor reads {magnitude:.1f} N "
@@ -478,13 +502,18 @@ class InsertWire(_HoleSkill):
                     )
                     tool_depth = tip_depth(hole, target, wire)
                     # A wire bowing between fingers and hole loads the fingers across the hole
-                    # while the tool keeps going: sensed as travel under a lasting lateral load.
-                    if lateral > 2 * gains["ball_theta"]:
+                    # and pushes them back along it while the tool keeps going: sensed as travel
+                    # under a lasting load across and along. Across alone is a wire held off the
+                    # hole's axis, its ferrule rubbing on a wall as it goes in (benchmarks/
+                    # insert.py's open loop, W2's 4 mm ferrule in a hole 0.8-1.1 mm off: ~1 N
+                    # across and nothing along for 7 mm, and it went in).
+                    if lateral > 2 * gains["ball_theta"] and axial > 2 * gains["ball_rho"]:
                         loaded_from = tool_depth if loaded_from is None else loaded_from
                         if tool_depth - loaded_from > buckle_m:
                             result = (
                                 f"buckling: the tool went {1000 * (tool_depth - loaded_from):.1f} mm on under "
-                                f"{lateral:.1f} N across the hole (the wire bowing between fingers and hole)"
+                                f"{lateral:.1f} N across the hole and {axial:.1f} N back along it (the wire "
+                                "bowing between fingers and hole)"
                             )
                             break
                     else:
