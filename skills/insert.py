@@ -202,6 +202,17 @@ class InsertWire(_HoleSkill):
             maximum=0.2,
         ),
         Param("roll_deg", "float", 0.0, "turn of the hand about the hole axis", minimum=-90.0, maximum=90.0),
+        Param(
+            "carry_grip_n",
+            "float",
+            8.0,
+            "squeeze this hard on the way to the hole (a tail dragged on the table turns the wire less)",
+            minimum=0.5,
+            maximum=30.0,
+        ),
+        Param(
+            "hold_n", "float", 3.0, "the grip to insert with: grasp_wire's, the force RNN's", minimum=0.5, maximum=30.0
+        ),
         Param("speed_m_s", "float", 0.005, "open loop: push speed along the hole axis", minimum=0.0005, maximum=0.05),
         Param("timeout_s", "float", 20.0, "give up after this long pushing", minimum=0.5),
         Param("max_force_n", "float", 6.0, "a force beyond this is a collision: stop", minimum=0.5, maximum=50.0),
@@ -318,6 +329,8 @@ class InsertWire(_HoleSkill):
         standoff_m: float,
         approach_above_m: float,
         roll_deg: float,
+        carry_grip_n: float,
+        hold_n: float,
         speed_m_s: float,
         timeout_s: float,
         max_force_n: float,
@@ -348,6 +361,16 @@ class InsertWire(_HoleSkill):
         clear[:3, 3] -= hole[:3, 0] * 0.03
         above = clear.copy()
         above[2, 3] += approach_above_m
+        # A firmer grip on the way: a C1 bend of 34-43° turned onto the hole's axis tips the
+        # wire's straight part, and its tail behind the fingers, as far down; W2's 18 cm tail
+        # then reaches the table as the hand comes down, presses on it at 0.1-0.3 N and turned
+        # the wire in the 3 N grip by 6°, its tip 10 mm below the axis, after it was measured
+        # (benchmarks/insert.py C1 seeds 2023, 2044; traced). The grip's torsional hold grows
+        # with the squeeze (sim/grasp.py); at 8 N both went in. (Rolling the hand about the
+        # axis to swing the tail sideways, tried, put the hand into the rack.) Back to
+        # hold_n before the pad is tared: the force RNN knows the grasp's grip.
+        if carry_grip_n > hold_n:
+            self.backend.command_gripper(0.0, carry_grip_n)
         try:
             # Down onto the hole's axis from above: the wire's tail behind the fingers (tipped
             # down by as much as the hand is tipped up for a bent end) then passes over what
@@ -362,6 +385,8 @@ class InsertWire(_HoleSkill):
             yield from self.follow(self.motion.move_linear(start, speed_m_s=0.03))
         except Unreachable as exc:
             raise SkillFailure(f"cannot reach terminal {terminal}: {exc.reason}") from None
+        if carry_grip_n > hold_n:
+            self.backend.command_gripper(0.0, hold_n)
         estimator = ForceEstimator(*load_rnn(weights or None))
         tare_frames = []
         for _ in range(round(TARE_SETTLE_S / self.clock.period_s)):

@@ -154,12 +154,26 @@ def test_open_loop_stops_on_a_collision_the_regressor_reads(tree_file, tmp_path)
     assert Inspected.final["held"] == "W1"  # backed out, still holding it
 
 
-@pytest.mark.slow  # about 40 s: `python -m pytest -m slow` runs it
-def test_open_loop_inserts_in_the_admissible_region_rubbing_and_all(tree_file, tmp_path) -> None:
-    # benchmarks/insert.py's open_loop_in_region seed 4000: W2's 4 mm ferrule in X1.2. With one
-    # frame above collision_n enough to stop, it stopped 9.7 mm before the mouth (the regressor
-    # read 2.0 N on the third frame of the push, nothing touching the wire).
-    result, summary = run_connection(tree_file, tmp_path, text=OPEN_LOOP.format(seed=4000, wire="W2", terminal="X1.2"))
+@pytest.mark.slow  # each about 40 s: `python -m pytest -m slow` runs them
+@pytest.mark.parametrize(
+    "seed",
+    [
+        # benchmarks/insert.py's open_loop_in_region seeds, W2's 4 mm ferrule in X1.2 (0.5 mm
+        # of clearance). 4000: with one frame above collision_n enough to stop, it stopped
+        # 9.7 mm before the mouth (the regressor read 2.0 N on the third frame of the push,
+        # nothing touching the wire).
+        4000,
+        # 4042, the hole 0.8 mm off: the ferrule rubbed on a wall inside the hole and the
+        # regressor read up to 4.1 N, 7 frames on end above 3.3 N; judged over the whole
+        # push, it was stopped as a collision 4.4 mm in.
+        4042,
+        # 4027, the hole 0.95 mm off: ~1 N across the hole and nothing along it for 7 mm (a
+        # wire held off the axis): called buckling when a load across was enough.
+        4027,
+    ],
+)
+def test_open_loop_inserts_in_the_admissible_region_rubbing_and_all(tree_file, tmp_path, seed: int) -> None:
+    result, summary = run_connection(tree_file, tmp_path, text=OPEN_LOOP.format(seed=seed, wire="W2", terminal="X1.2"))
     assert result.status == "SUCCESS", summary["reason"]
     assert _clamped("W2", "X1.2")
 
@@ -276,3 +290,18 @@ def test_a_bent_free_end_is_inserted_by_closed_loop(tree_file, tmp_path, shape: 
     else:
         assert measured["distance_mm"] > 55  # held behind the bend
     assert _clamped("W3", "X1.3")
+
+
+@pytest.mark.slow  # about 60 s: `python -m pytest -m slow` runs it
+def test_a_bent_wires_tail_dragged_on_the_table_does_not_turn_it_in_the_fingers(tree_file, tmp_path) -> None:
+    # benchmarks/insert.py C1 seed 2044: W2 bent 33.8° is turned onto the hole's axis with its
+    # straight part, and its 18 cm tail behind the fingers, tipped down as far; the tail meets
+    # the table as the hand comes down. In the 3 N grasp grip it turned the wire, and the
+    # first insertion pushed the ferrule beside the hole (the pull test failed it); squeezed
+    # to carry_grip_n on the way, the first one goes in.
+    inject = ["wire_bent:wire=W2,shape=c1,deg=33.8"]
+    result, summary = run_connection(tree_file, tmp_path, inject=inject, wire="W2", terminal="X1.2", seed=2044)
+    assert result.status == "SUCCESS", summary["reason"]
+    (row,) = summary["connections"]
+    assert row["attempts_by_stage"]["insert until held"] == 1
+    assert _clamped("W2", "X1.2")
