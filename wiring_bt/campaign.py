@@ -416,6 +416,15 @@ class Campaign:
                 for ref in ready:
                     seed, started = running.pop(ref)
                     wall = time.monotonic() - started
+                    if self.lost is None and not options.address:
+                        # Ray quick-exits a driver that reads a result from a dead node's object
+                        # store (ray-project/ray#53679): the embedded node is checked first.
+                        gone = self._embedded_dead()
+                        if gone is not None:
+                            self.lost, lost_at = gone, time.monotonic()
+                    if self.lost is not None and not options.address:
+                        record(seed, EpisodeResult(error_row(seed, f"lost its worker: {self.lost}", wall)))
+                        continue
                     try:
                         result = ray.get(ref)
                     except RayError as exc:
@@ -475,6 +484,11 @@ class Campaign:
             return None
         if isinstance(exc, NodeDiedError):
             return "the embedded Ray's node died"
+        return self._embedded_dead()
+
+    @staticmethod
+    def _embedded_dead() -> str | None:
+        """Which of the embedded cluster's processes exited, if any."""
         try:  # Ray has no public call for its own processes; the driver's Node knows them
             import ray
 
