@@ -18,7 +18,8 @@ hole's axis a little before its mouth, tares the pad, and then pushes it in:
 
 Both fail, after backing out to where they started, with the reason: the tactile sensor
 silent or NaN (nothing is pushed blind), a force beyond ``max_force_n``, the push stalled
-against something (a collision the controller cannot resolve), the wire bowing between
+against something short of ``judged_stall_m`` (a collision the controller cannot resolve;
+stalled deeper, in the hole, the push ends and the pull test judges), the wire bowing between
 fingers and hole (buckling: the tool went on under a lasting load across the hole and back
 along it), or the timeout. Everything they judge by is the robot's own sensing: encoders, pad, wrist.
 
@@ -243,7 +244,22 @@ class InsertWire(_HoleSkill):
             minimum=0.0,
             maximum=0.05,
         ),
-        Param("stall_s", "float", 2.0, "pushed back without progress this long: a collision", minimum=0.1),
+        Param(
+            "stall_s",
+            "float",
+            2.0,
+            "pushed back without progress this long: a collision (past judged_stall_m: the pull test judges)",
+            minimum=0.1,
+        ),
+        Param(
+            "judged_stall_m",
+            "float",
+            0.005,
+            "a push stalled with the tip this far in or more ends, and the pull test judges "
+            "(the clamp line is 9 mm in; the tip's depth is known to a few mm)",
+            minimum=0.0,
+            maximum=0.05,
+        ),
         Param(
             "buckle_m",
             "float",
@@ -338,6 +354,7 @@ class InsertWire(_HoleSkill):
         collision_frames: int,
         collision_within_m: float,
         stall_s: float,
+        judged_stall_m: float,
         buckle_m: float,
         search_radius_m: float,
         search_pitch_m: float,
@@ -410,6 +427,7 @@ class InsertWire(_HoleSkill):
         search: SpiralSearch | None = None  # for the hole, after a stall at the mouth
         sweeping = False  # along the spiral now (else stopped where the tip dropped in)
         search_from, found_m = 0.0, None  # the depth it began at; how far off it found the hole
+        in_hole: str | None = None  # stalled past judged_stall_m, left to the pull test
         across = np.array([hole[:3, 1], hole[:3, 2]])  # ȳ_h, z̄_h
         result = "timeout"
         step = None
@@ -544,10 +562,20 @@ class InsertWire(_HoleSkill):
                     else:
                         loaded_from = None
                     if self.clock.now_s - best_since > stall_s:
-                        result = (
-                            f"collision: stalled {1000 * (depth_m - depth):.1f} mm short of depth for "
-                            f"{stall_s:g} s, pushed back with up to {stall_peak_n:.1f} N"
+                        stalled = (
+                            f"stalled {1000 * (depth_m - depth):.1f} mm short of depth for {stall_s:g} s, "
+                            f"pushed back with up to {stall_peak_n:.1f} N"
                         )
+                        if depth >= judged_stall_m:
+                            # In the hole, perhaps held: the clamp may have the ferrule where the
+                            # tip's estimate says short (the wire slides in the fingers under a
+                            # push). Backing out would leave a clamped wire in the hole and
+                            # empty fingers; the pull test judges instead (switchgear seed 1:
+                            # W2 stalled at 7.2 mm, backed out, stayed clamped in X1.2, and
+                            # every retry found the fingers empty).
+                            result, in_hole = "done", f"{stalled}, in the hole: the pull test judges"
+                        else:
+                            result = f"collision: {stalled}"
                         break
                     if self.clock.now_s - began_s > timeout_s:
                         result = f"timeout: {timeout_s:g} s, the tip {1000 * depth:.1f} mm in of {1000 * depth_m:.1f}"
@@ -570,11 +598,13 @@ class InsertWire(_HoleSkill):
         }
         if search is not None:  # a spiral search ran: how far off the axis it found the hole (None: not)
             row["search_offset_mm"] = None if found_m is None else round(1000 * found_m, 2)
+        if in_hole is not None:
+            row["stalled_short_mm"] = round(1000 * (depth_m - depth), 2)
         self.context.events.emit(
             "insert.result",
             node_path=self.node_path,
             terminal=terminal,
-            result=result,
+            result=in_hole or result,
             row=row,
             errors=None if step is None else [round(float(v), 4) for v in step.errors],
         )
