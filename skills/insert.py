@@ -414,6 +414,8 @@ class InsertWire(_HoleSkill):
                 tare_frames.append(frame)
         estimator.tare(np.array([f.taxels_n for f in tare_frames]), tare_frames[-1].time_s)
         held_n = float(np.mean([f.taxels_n.sum() for f in tare_frames]))  # the pad's load, holding the wire
+        # The wrist in free air, holding the wire: what the pull test measures its pull from.
+        free_wrist_n = self.wrist_force_world()
         collision_model = load_collision(_beside(weights, "collision_mlp.pt")) if mode == "open_loop" else None
         if gains["delta_p"] <= 0:
             gains["delta_p"] = float(np.linalg.norm(hole[:3, 3] - goal[:3, 3]))
@@ -620,6 +622,7 @@ class InsertWire(_HoleSkill):
                 "mode": mode,
                 "hole": Pose.from_matrix(hole),
                 "wire_in_gripper": Pose.from_matrix(wire),
+                "free_wrist_n": [float(v) for v in free_wrist_n],
             },
         )
 
@@ -707,7 +710,12 @@ class VerifyConnection(_HoleSkill, GripperSkill):
         self.backend.command_gripper(0.0, grip_n)
         yield from self.wait_for_fingers()
         yield from self.sleep(TARE_SETTLE_S)
-        bias = self.wrist_force_world()
+        # The pull is measured from the wrist in free air before the push (insert_wire's),
+        # not from here: a wire pushed against the block's face beside the hole still presses
+        # the tool back, and that push easing off as the tool pulls read as the clamp's hold
+        # (X1.1 moved 8 mm: 3.2 N "held", nothing clamped, the wire fell when let go).
+        free = insertion.get("free_wrist_n")
+        bias = np.asarray(free, dtype=float) if free is not None else self.wrist_force_world()
         start = self.tcp_now()
         # Pulling on a clamped wire is contact on purpose.
         with self.motion.expect_contact(max(10.0, 3 * pull_n)):

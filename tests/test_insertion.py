@@ -73,8 +73,10 @@ def _clamped(wire: str, terminal: str) -> bool:
 
 
 @pytest.mark.slow  # 60-70 s: `python -m pytest -m slow` runs it
-def test_a_hole_off_its_nominal_pose_is_found_by_touch(tree_file, tmp_path) -> None:
+def test_a_hole_off_its_nominal_pose_is_still_inserted(tree_file, tmp_path) -> None:
     # Seed 1 draws X1.2 0.9 mm off its nominal place along the hole's y; the fault adds 1.5.
+    # The 1.5 mm funnel guides W1's 2.6 mm ferrule in under the force RNN's 0.3 N dead zone
+    # (peak 0.0 N at 90b54eb, 0.21 N at 68890b2): it is the funnel, not touch, that finds it.
     inject = ["hole_misaligned:mm=1.5,terminal=X1.2"]
     result, summary = run_connection(tree_file, tmp_path, inject=inject, terminal="X1.2", seed=1)
     off = np.linalg.inv(Inspected.final["nominal"]["X1.2"]) @ Inspected.final["true"]["X1.2"]
@@ -82,7 +84,6 @@ def test_a_hole_off_its_nominal_pose_is_found_by_touch(tree_file, tmp_path) -> N
     assert result.status == "SUCCESS", summary["reason"]
     (row,) = summary["connections"]
     assert row["status"] == "SUCCESS" and row["insertion_mode"] == "closed_loop"
-    assert row["peak_force_n"] > 0.3  # it touched, and went in
     assert row["pull_force_n"] >= 1.0 and row["depth_mm"] > 9.0
     assert _clamped("W1", "X1.2")  # the simulator agrees: in its cavity past the clamp line, held
     assert Inspected.final["held"] is None  # let go
@@ -106,29 +107,38 @@ def test_a_hole_beyond_the_funnels_reach_is_found_by_the_spiral_search(tree_file
     assert Inspected.final["held"] is None
 
 
-@pytest.mark.slow  # 60-70 s: `python -m pytest -m slow` runs it
-@pytest.mark.xfail(
-    strict=True,
-    reason="known defect, found 2026-12-21 and there since f9c2b5c at least: the first push reports done "
-    "at 11 mm with X1.1 7.2 mm off, and the pull test passes it at 3.2 N (pull_n 3 N), yet nothing is "
-    "clamped and the wire falls when let go: a ferrule caught askew holds more than pull_n",
+@pytest.mark.slow  # 60-70 s each: `python -m pytest -m slow` runs them
+@pytest.mark.parametrize(
+    ("wire", "terminal", "named"),
+    [
+        # W2's 3.5 mm wire pushed on the block's face reads the grasp's slip, ~4 N: the push
+        # stalls at the mouth, the spiral finds nothing, and it is a collision.
+        ("W2", "X1.2", "collision"),
+        # W1's 2 mm wire bows against the face under less than the RNN's 0.3 N dead zone
+        # (traced: Bullet's contact 1-6 N on the face, the RNN 0 most ticks, the tool 8 mm
+        # on), so the push reports done; the pull test, measured from the wrist in free air,
+        # finds it loose. (Measured from the wrist after the push, the push easing off had
+        # read 3.2 N "held": nothing clamped, the wire fell when let go.)
+        ("W1", "X1.1", "pull test"),
+    ],
 )
-def test_a_misalignment_beyond_what_contact_corrects_fails_on_the_collision_and_puts_the_wire_back(
-    tree_file, tmp_path
+def test_a_misalignment_beyond_what_contact_corrects_fails_safely_and_puts_the_wire_back(
+    tree_file, tmp_path, wire: str, terminal: str, named: str
 ) -> None:
-    result, summary = run_connection(tree_file, tmp_path, inject=["hole_misaligned:mm=8,terminal=X1.1"])
+    result, summary = run_connection(
+        tree_file, tmp_path, inject=[f"hole_misaligned:mm=8,terminal={terminal}"], wire=wire, terminal=terminal
+    )
     assert result.status == "FAILURE"
     (row,) = summary["connections"]
-    assert row["status"] == "FAILURE" and "collision" in row["failure_reason"], row["failure_reason"]
+    assert row["status"] == "FAILURE" and named in row["failure_reason"], row["failure_reason"]
     assert row["attempts_by_stage"]["insert until held"] == 3
     names = [e["event"] for e in events(tmp_path)]
-    # The controller found the collision with the tactile force and stopped itself; pushing
-    # against the block's face never tripped the arm's contact monitor.
+    # Pushing against the block's face never tripped the arm's contact monitor.
     assert "motion.collision" not in names
     assert "place.released" in names  # the wire put back on the rack, let go by the fingers' sensing
     truth = Inspected.final
-    assert truth["held"] is None and truth["clamps"]["X1.1"] is None
-    assert truth[("W1", "X1.1")].depth_m < 0.0  # never went in
+    assert truth["held"] is None and truth["clamps"][terminal] is None
+    assert truth[(wire, terminal)].depth_m < 0.0  # never went in
 
 
 OPEN_LOOP = """
