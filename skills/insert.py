@@ -402,8 +402,9 @@ class InsertWire(_HoleSkill):
             yield from self.follow(self.motion.move_linear(start, speed_m_s=0.03))
         except Unreachable as exc:
             raise SkillFailure(f"cannot reach terminal {terminal}: {exc.reason}") from None
-        if carry_grip_n > hold_n:
-            self.backend.command_gripper(0.0, hold_n)
+        finally:  # on the way there or not, the rest of the tree holds the wire at the grasp's grip
+            if carry_grip_n > hold_n:
+                self.backend.command_gripper(0.0, hold_n)
         estimator = ForceEstimator(*load_rnn(weights or None))
         tare_frames = []
         for _ in range(round(TARE_SETTLE_S / self.clock.period_s)):
