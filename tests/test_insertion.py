@@ -203,9 +203,11 @@ def test_a_tactile_dropout_during_insertion_stops_it_naming_the_sensor(tree_file
     assert Inspected.final["held"] is None
 
 
-SHORT_FIRST = """
+# W1 into X1.1 on seed 0 after the switchgear tree's grasp stage; {steps}: the sequence's
+# later children (literal YAML, indented as children of it).
+W1_AFTER_THE_GRASP = """
 version: 1
-name: short_first
+name: {name}
 include: {switchgear}
 backend: {{kind: pybullet, scene: switchgear, seed: 0}}
 blackboard:
@@ -219,6 +221,9 @@ root:
       sequence:
         children:
           - subtree: grasp_until_good
+{steps}"""
+
+SHORT_FIRST_STEPS = """\
           - retry:
               name: insert until held
               attempts: 2
@@ -226,21 +231,23 @@ root:
               child:
                 sequence:
                   children:
-                    - correct_pose: {{}}
+                    - correct_pose: {}
                     - selector:
                         children:
                           # The first try stops 5 mm in, short of the 9 mm clamp line.
                           - sequence:
                               children:
-                                - check: {{key: insert_attempt, equals: 1}}
-                                - insert_wire: {{terminal: X1.1, depth_m: 0.005}}
-                          - insert_wire: {{terminal: X1.1}}
-                    - verify_connection: {{}}
+                                - check: {key: insert_attempt, equals: 1}
+                                - insert_wire: {terminal: X1.1, depth_m: 0.005}
+                          - insert_wire: {terminal: X1.1}
+                    - verify_connection: {}
 """
 
 
 def test_a_ferrule_short_of_the_clamp_fails_the_pull_test_and_the_retry_inserts_it(tree_file, tmp_path) -> None:
-    text = SHORT_FIRST.format(switchgear=REPO / "trees" / "switchgear.yaml")
+    text = W1_AFTER_THE_GRASP.format(
+        name="short_first", switchgear=REPO / "trees" / "switchgear.yaml", steps=SHORT_FIRST_STEPS
+    )
     result, summary = run_connection(tree_file, tmp_path, text=text)
     assert result.status == "SUCCESS", summary["reason"]
     pulls = [e for e in events(tmp_path) if e["event"] == "pull.tested"]
@@ -251,26 +258,11 @@ def test_a_ferrule_short_of_the_clamp_fails_the_pull_test_and_the_retry_inserts_
     assert _clamped("W1", "X1.1")
 
 
-BOTTOMED = """
-version: 1
-name: bottomed
-include: {switchgear}
-backend: {{kind: pybullet, scene: switchgear, seed: 0}}
-blackboard:
-  netlist: [{{wire: W1, terminal: X1.1}}]
-root:
-  for_each:
-    items: "{{netlist}}"
-    as: connection
-    report: connections
-    child:
-      sequence:
-        children:
-          - subtree: grasp_until_good
-          - correct_pose: {{}}
+BOTTOMED_STEPS = """\
+          - correct_pose: {}
           # Past the hole's 12 mm bottom: the push stalls there, clamped.
-          - insert_wire: {{terminal: X1.1, depth_m: 0.02}}
-          - verify_connection: {{}}
+          - insert_wire: {terminal: X1.1, depth_m: 0.02}
+          - verify_connection: {}
 """
 
 
@@ -279,9 +271,10 @@ def test_a_push_stalled_in_the_hole_is_judged_by_the_pull_test(tree_file, tmp_pa
     # Backing out of a stall deep in the hole would leave a clamped wire there and the fingers
     # empty (switchgear seed 1: W2 stalled 7.2 mm in, clamped, and every retry found nothing
     # in the fingers); past judged_stall_m the push ends and the pull test judges.
-    result, summary = run_connection(
-        tree_file, tmp_path, text=BOTTOMED.format(switchgear=REPO / "trees" / "switchgear.yaml")
+    text = W1_AFTER_THE_GRASP.format(
+        name="bottomed", switchgear=REPO / "trees" / "switchgear.yaml", steps=BOTTOMED_STEPS
     )
+    result, summary = run_connection(tree_file, tmp_path, text=text)
     assert result.status == "SUCCESS", summary["reason"]
     (done,) = [e for e in events(tmp_path) if e["event"] == "insert.result"]
     assert "in the hole: the pull test judges" in done["result"], done["result"]
