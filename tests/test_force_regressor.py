@@ -4,6 +4,7 @@ the thresholded force of thesis §4.3.2."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from sim.training.force_data import DIRECTIONS, Press
@@ -67,3 +68,22 @@ def test_inference_runs_on_one_thread_whatever_the_machine() -> None:
         assert torch.get_num_threads() == INFERENCE_THREADS == 1
     finally:
         torch.set_num_threads(before)
+
+
+def test_the_simulator_still_makes_the_presses_the_shipped_regressor_was_trained_on() -> None:
+    # The shipped weights are only reproducible while the world presses as it did when they
+    # were trained: a change to the simulator that alters the presses calls for retraining
+    # (found once: the shipped RNN came from presses the simulator no longer made).
+    import json
+
+    from sim.training.force_data import collect_presses
+    from sim.training.train_force import fingerprint
+    from skills.learning.force_regressor import RNN_WEIGHTS
+
+    shipped = json.loads(RNN_WEIGHTS.with_suffix(".json").read_text())["first_grasp"]
+    now = fingerprint(collect_presses(0))
+    retrain = "the simulator's presses changed: retrain with `wiring-bt train force-regressor`"
+    assert [(p["direction"], p["frames"]) for p in now] == [(p["direction"], p["frames"]) for p in shipped], retrain
+    for a, b in zip(now, shipped, strict=True):
+        assert a["peak_force_n"] == pytest.approx(b["peak_force_n"], rel=0.01), retrain
+        assert a["taxel_total_n"] == pytest.approx(b["taxel_total_n"], rel=0.01), retrain

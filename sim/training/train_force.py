@@ -142,6 +142,7 @@ def train_force_regressor(
         "epochs": epochs,
         "seconds": round(time.perf_counter() - started, 1),
         "presses_from": "collected" if collected else f"cache {cache.name}",
+        "first_grasp": fingerprint([p for p in presses if p.grasp == seed * 100000]),
     }
     rnn_path = Path(out) if out else RNN_WEIGHTS
     ann_path = rnn_path.with_name(rnn_path.stem.replace("rnn", "ann") + rnn_path.suffix) if out else ANN_WEIGHTS
@@ -154,6 +155,22 @@ def train_force_regressor(
     torch.save(collision.state_dict(), collision_path)
     rnn_path.with_suffix(".json").write_text(json.dumps(figures, indent=2) + "\n")
     return figures
+
+
+def fingerprint(presses: list[Press]) -> list[dict[str, Any]]:
+    """What the presses of one grasp were, compactly: per press its direction, its frames,
+    its peak force and its taxels' total. Shipped with the weights, so that a test can tell
+    whether the simulator still makes the data they were trained on (a change to the world
+    that alters the presses calls for retraining, or the command no longer reproduces them)."""
+    return [
+        {
+            "direction": press.direction,
+            "frames": len(press.taxels_n),
+            "peak_force_n": round(float(np.abs(press.force_n).max()), 4),
+            "taxel_total_n": round(float(press.taxels_n.sum()), 3),
+        }
+        for press in presses
+    ]
 
 
 def _digest() -> str:
