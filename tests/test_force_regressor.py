@@ -80,8 +80,9 @@ def test_the_simulator_still_makes_the_presses_the_shipped_regressor_was_trained
     from sim.training.train_force import fingerprint
     from skills.learning.force_regressor import RNN_WEIGHTS
 
-    shipped = json.loads(RNN_WEIGHTS.with_suffix(".json").read_text())["first_grasp"]
-    now = fingerprint(collect_presses(0))
+    figures = json.loads(RNN_WEIGHTS.with_suffix(".json").read_text())
+    shipped = figures["first_grasp"]
+    now = fingerprint(collect_presses(figures["seed"] * 100000))  # the run's first grasp
     retrain = "the simulator's presses changed: retrain with `wiring-bt train force-regressor`"
     assert [(p["direction"], p["frames"]) for p in now] == [(p["direction"], p["frames"]) for p in shipped], retrain
     for a, b in zip(now, shipped, strict=True):
