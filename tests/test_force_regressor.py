@@ -77,12 +77,12 @@ def test_the_simulator_still_makes_the_presses_the_shipped_regressor_was_trained
     import json
 
     from sim.training.force_data import collect_presses
-    from sim.training.train_force import fingerprint
+    from sim.training.train_force import fingerprint, grasp_world
     from skills.learning.force_regressor import RNN_WEIGHTS
 
     figures = json.loads(RNN_WEIGHTS.with_suffix(".json").read_text())
     shipped = figures["first_grasp"]
-    now = fingerprint(collect_presses(figures["seed"] * 100000))  # the run's first grasp
+    now = fingerprint(collect_presses(grasp_world(figures["seed"], 0)))  # the run's first grasp
     retrain = "the simulator's presses changed: retrain with `wiring-bt train force-regressor`"
     assert [(p["direction"], p["frames"]) for p in now] == [(p["direction"], p["frames"]) for p in shipped], retrain
     for a, b in zip(now, shipped, strict=True):

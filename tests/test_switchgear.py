@@ -4,6 +4,7 @@ with faults injected (issue: detect, grasp with tactile verification and retry, 
 from __future__ import annotations
 
 import json
+import statistics
 
 import numpy as np
 import pytest
@@ -75,7 +76,7 @@ def test_a_clean_run_wires_every_connection(tmp_path) -> None:
     # The issue's figure is the median over connections: a connection that needed a second
     # insertion takes longer (seed 0's W2 since the retrained force regressor: the first push
     # stalled at X1.2's mouth, the retry went in; 34.6 s, the others 19.6 and 21.7 s).
-    assert sorted(row["robot_s"] for row in rows)[1] <= 30
+    assert statistics.median(row["robot_s"] for row in rows) <= 30
     truth = Inspected.final
     assert truth["clamps"] == {"X1.1": "W1", "X1.2": "W2", "X1.3": "W3", "X1.4": None}
     for wire, terminal in (("W1", "X1.1"), ("W2", "X1.2"), ("W3", "X1.3")):

@@ -37,12 +37,17 @@ BATCH = 256
 QUIET_N = 0.05  # samples whose true force is below this on an axis count as no force there
 
 
+def grasp_world(seed: int, k: int) -> int:
+    """The world seed of grasp ``k`` of a run seeded ``seed``."""
+    return seed * 100000 + k
+
+
 def _collect(seed: int) -> list[Press]:
     return collect_presses(seed)
 
 
 def collect(grasps: int, seed: int, workers: int, progress: bool = True) -> list[Press]:
-    seeds = [seed * 100000 + k for k in range(grasps)]
+    seeds = [grasp_world(seed, k) for k in range(grasps)]
     if workers <= 1:
         runs = [_collect(s) for s in tqdm(seeds, desc="grasps", disable=not progress)]
     else:
@@ -97,7 +102,7 @@ def train_force_regressor(
     if presses is None:
         presses = collect(grasps, seed, workers)
         _save(cache, presses)
-    split = seed * 100000 + round(grasps * (1 - HELD_OUT_SHARE))
+    split = grasp_world(seed, round(grasps * (1 - HELD_OUT_SHARE)))
     train = [p for p in presses if p.grasp < split]
     held = [p for p in presses if p.grasp >= split]
     x_train, y_train = windows(train)
@@ -142,7 +147,7 @@ def train_force_regressor(
         "epochs": epochs,
         "seconds": round(time.perf_counter() - started, 1),
         "presses_from": "collected" if collected else f"cache {cache.name}",
-        "first_grasp": fingerprint([p for p in presses if p.grasp == seed * 100000]),
+        "first_grasp": fingerprint([p for p in presses if p.grasp == grasp_world(seed, 0)]),
     }
     rnn_path = Path(out) if out else RNN_WEIGHTS
     ann_path = rnn_path.with_name(rnn_path.stem.replace("rnn", "ann") + rnn_path.suffix) if out else ANN_WEIGHTS
