@@ -14,8 +14,9 @@ millimetre: the spring's edge bears on a patch) it is let go.
 
 A closed clamp is one-way, as a push-in spring is: a push deeper passes it against
 ``push_n`` of spring friction (each tick the hold reads the load it bears along the hole; a
-push of ``push_n`` or more lowers its cap to ``push_n``, and it is re-made where the ferrule
-has gone, so it never drags it back), a pull meets ``hold_n``. Measured before this: a
+push of ``push_n`` or more, borne ``PUSH_TICKS`` ticks on end, lowers its cap to ``push_n``,
+and it is re-made where the ferrule has gone, so it never drags it back), a pull meets
+``hold_n``. Measured before this: a
 ferrule clamped where it paused at 9.5 mm held a further push at 4.6 N, and the 3 N grasp
 slid 1.9 mm along the wire in 0.4 s instead.
 
@@ -56,6 +57,14 @@ REST_TICKS = 5
 RELEASE_BACK_M = 0.0005
 NEAR_M = 0.03  # ferrules whose tip is farther than this from a mouth are not looked at
 PUSH_EASED = 0.8  # a push below this share of push_n has eased: the hold goes back to hold_n
+# A push passes only once the hold has borne push_n for this many ticks on end. The hold's
+# reading on the tick after it is re-made is not the wire's push: W2 cocked 0.66 mm in X1.2
+# after a spiral search (switchgear seed 12), pulled out at 2 mm/s, read +1.5 N (a push) on
+# each fresh hold and -0.5 N once capped; push and re-hold alternated every tick, the cap
+# was push_n half the time, and the ferrule slid out 2.6 mm under a 1.2 N pull and was let
+# go (each push there was read on one tick alone). A push deeper lasts: the controller's
+# steps go on for many ticks.
+PUSH_TICKS = 3
 PUSH_REANCHOR_M = 0.00002  # a ferrule pushed this far deeper is held where it went
 
 
@@ -139,6 +148,7 @@ class Clamp:
     _constraint: int | None = None
     _anchor: np.ndarray | None = None  # the held ferrule's COM in the block frame
     _pushed: bool = False  # a push deeper is passing the clamp: capped at push_n
+    _push_ticks: int = 0  # ticks on end the hold (at hold_n) has borne a push of push_n or more
     _resting: dict[str, int] = field(default_factory=dict)  # ticks on end each wire has lain at rest in the bore
 
     def update(self, client: int, wires: dict[str, Wire], tips: dict[str, np.ndarray]) -> list[tuple[str, dict]]:
@@ -206,13 +216,18 @@ class Clamp:
         now = self._ferrule_in_block(client, wire)
         assert self._anchor is not None
         push = self.push_load_n(client)
+        # A push deeper: the hold bears push_n or more and gives way inwards. A ferrule cocked
+        # against a wall and pulled out reads a push on a hold that is letting it out
+        # (test_a_push_stalled_in_the_hole...: W1 1.5 mm off the axis, +2.9, +2.2, +1.5 N
+        # while it slid out 0.015 mm a tick).
+        pressed = push >= self.spec.push_n and self._deeper_m(client, now) > 0.0
         if self._pushed:
             if push < PUSH_EASED * self.spec.push_n:
                 self._pushed = False
                 self._rehold(client, wire, now)
             elif self._deeper_m(client, now) > PUSH_REANCHOR_M:
                 self._rehold(client, wire, now)
-        elif push >= self.spec.push_n:
+        elif pressed and self._push_ticks + 1 >= PUSH_TICKS:
             # Bullet caps every row of the constraint alike: while a push passes, the hold
             # across the hole and against turning is push_n too; the walls keep the ferrule
             # in the bore meanwhile.
@@ -220,6 +235,7 @@ class Clamp:
             self.set_cap(client)
         elif np.linalg.norm(now[:3, 3] - self._anchor[:3, 3]) > SLIP_REANCHOR_M:
             self._rehold(client, wire, now)
+        self._push_ticks = self._push_ticks + 1 if pressed and not self._pushed else 0
 
     def push_load_n(self, client: int) -> float:
         """The load the hold bears along the hole, N: positive, a push deeper; negative, a pull.
@@ -276,4 +292,4 @@ class Clamp:
     def _release(self, client: int) -> None:
         if self._constraint is not None:
             p.removeConstraint(self._constraint, physicsClientId=client)
-        self._constraint, self._anchor, self.wire, self._pushed = None, None, None, False
+        self._constraint, self._anchor, self.wire, self._pushed, self._push_ticks = None, None, None, False, 0

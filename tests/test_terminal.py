@@ -162,10 +162,14 @@ def test_a_closed_clamp_lets_a_push_deeper_through_and_holds_a_pull() -> None:
         world.wait(0.3)
         assert _where(world, "W1", "X1.1").depth_m - before > 0.0017
         assert np.linalg.norm(_held_in_pad(world)[:3, 3] - held[:3, 3]) < 0.0003
-        assert clamp.wire == "W1" and not clamp._pushed
-        # Pulled back 3 mm: the clamp holds at hold_n, the wire slides in the 3 N grasp.
+        # The tool stopped deeper than the ferrule went (the push passes only after
+        # PUSH_TICKS): the wire still presses it at about push_n (0.48 N measured).
+        assert clamp.wire == "W1"
+        # Pulled back 3 mm at once: the push ends, the clamp holds at hold_n (not push_n:
+        # switchgear seed 12's ferrule slid out at 1.2 N), the wire slides in the 3 N grasp.
         depth = _where(world, "W1", "X1.1").depth_m
         _pull(world, "X1.1", end, back_m=0.003)
+        assert not clamp._pushed
         assert abs(_where(world, "W1", "X1.1").depth_m - depth) < 0.0005
         assert clamp.push_load_n(backend.client) < -2.5  # the pull, borne by the hold
         # Bullet keeps the cap as an impulse: a 1.5 N cap set at 1/300 s would hold 5 N at
