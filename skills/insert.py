@@ -255,9 +255,20 @@ class InsertWire(_HoleSkill):
             "judged_stall_m",
             "float",
             0.005,
-            "a push stalled with the tip this far in or more ends, and the pull test judges "
+            "a push stalled with the tip this far in or more ends, and the pull test judges; "
+            "once the tip was this deep no spiral search starts or resumes "
             "(the clamp line is 9 mm in; the tip's depth is known to a few mm)",
             minimum=0.0,
+            maximum=0.05,
+        ),
+        Param(
+            "judged_retreat_m",
+            "float",
+            0.0015,
+            "closed loop: once the tip was judged_stall_m in, the controller backing it out this "
+            "far ends the push, and the pull test judges (its spring-back, under a load across "
+            "the wire, pulled W2 from 10.3 mm to 1.1 mm in 1.2 s and out of the fingers)",
+            minimum=0.0002,
             maximum=0.05,
         ),
         Param(
@@ -355,6 +366,7 @@ class InsertWire(_HoleSkill):
         collision_within_m: float,
         stall_s: float,
         judged_stall_m: float,
+        judged_retreat_m: float,
         buckle_m: float,
         search_radius_m: float,
         search_pitch_m: float,
@@ -505,7 +517,15 @@ class InsertWire(_HoleSkill):
                             result = "done"
                             break
                         target = step.target
-                        stalled = self.clock.now_s - best_since > search_after_s and stall_peak_n > gains["ball_rho"]
+                        # A stall once the tip has been past judged_stall_m is left to the
+                        # stall rule and the pull test, never to a spiral: switchgear seed 12's
+                        # W2 went 7.9 mm in, was clamped, stalled, resumed the spiral, jammed,
+                        # and backing out pulled the clamped wire from the fingers.
+                        stalled = (
+                            self.clock.now_s - best_since > search_after_s
+                            and stall_peak_n > gains["ball_rho"]
+                            and best_depth < judged_stall_m
+                        )
                         if sweeping and search is not None:
                             if depth > search_from + SEARCH_ENTERED_M:  # the tip dropped in: stay here
                                 sweeping, found_m = False, float(np.linalg.norm(search.offset()))
@@ -564,6 +584,16 @@ class InsertWire(_HoleSkill):
                             break
                     else:
                         loaded_from = None
+                    if mode == "closed_loop" and best_depth >= judged_stall_m and best_depth - depth > judged_retreat_m:
+                        # The controller's answer to a load across the wire, deep in the hole, is
+                        # to back it out (eq. 4.3-4.4 read it along the hole's axis as the target
+                        # turns): stopped here, a clamped wire is not pulled from the fingers.
+                        result = "done"
+                        in_hole = (
+                            f"backed {1000 * (best_depth - depth):.1f} mm out from {1000 * best_depth:.1f} mm in, "
+                            "in the hole: the pull test judges"
+                        )
+                        break
                     if self.clock.now_s - best_since > stall_s:
                         stalled = (
                             f"stalled {1000 * (depth_m - depth):.1f} mm short of depth for {stall_s:g} s, "
@@ -676,6 +706,15 @@ class VerifyConnection(_HoleSkill, GripperSkill):
         ),
         Param("hold_n", "float", 3.0, "the grip to go back to when the test fails (grasp_wire's)", minimum=0.5),
         Param("pull_m", "float", 0.003, "pull back at most this far", minimum=0.0005, maximum=0.02),
+        Param(
+            "give_m",
+            "float",
+            0.0005,
+            "a clamp holds pull_n within this much pull (0.08-0.2 mm measured); a ferrule wedged "
+            "askew in the bore gave 1.44 mm before it held 4.2 N, unclamped",
+            minimum=0.0001,
+            maximum=0.02,
+        ),
         Param("speed_m_s", "float", 0.002, "pull speed", minimum=0.0005, maximum=0.02),
         Param("lift_m", "float", 0.03, "after letting go, rise this far off the wire", minimum=0.0, maximum=0.2),
         Param("retreat_m", "float", 0.05, "then back out along the hole axis this far", minimum=0.0),
@@ -698,6 +737,7 @@ class VerifyConnection(_HoleSkill, GripperSkill):
         grip_n: float,
         hold_n: float,
         pull_m: float,
+        give_m: float,
         speed_m_s: float,
         lift_m: float,
         retreat_m: float,
@@ -735,7 +775,8 @@ class VerifyConnection(_HoleSkill, GripperSkill):
                 if force_n >= pull_n:
                     break
             yield from self.follow(servo.stop())
-        passed = peak_n >= pull_n
+        held = peak_n >= pull_n
+        passed = held and pulled_m <= give_m
         figures = {"pull_n": round(peak_n, 2), "pull_mm": round(1000 * pulled_m, 2), "passed": passed}
         self.context.events.emit(
             "pull.tested",
@@ -753,6 +794,11 @@ class VerifyConnection(_HoleSkill, GripperSkill):
             back[:3, 3] -= axis * 0.02
             with self.motion.expect_contact(max(10.0, 3 * pull_n)):
                 yield from self.follow(self.motion.move_linear(back, speed_m_s=0.01))
+            if held:
+                raise SkillFailure(
+                    f"pull test: the wire gave {1000 * pulled_m:.2f} mm before it held {pull_n:g} N (a clamp "
+                    f"holds within {1000 * give_m:g} mm): wedged in the hole, not clamped"
+                )
             raise SkillFailure(
                 f"pull test: the wire came out with the fingers ({1000 * pulled_m:.1f} mm pulled, at most "
                 f"{peak_n:.2f} N of {pull_n:g} N): not clamped"
