@@ -686,7 +686,7 @@ class VerifyConnection(_HoleSkill, GripperSkill):
 
     NAME = "verify_connection"
     PARAMS = (
-        Param("insertion", "any", "{insertion}", "insert_wire's output"),
+        Param("insertion", "any", "{insertion}", "insert_wire's output (with its free_wrist_n)"),
         Param(
             "pull_n",
             "float",
@@ -746,6 +746,11 @@ class VerifyConnection(_HoleSkill, GripperSkill):
     ) -> Iterator[None]:
         if not isinstance(insertion, dict) or "hole" not in insertion:
             raise SkillFailure("insertion: expected insert_wire's output")
+        if insertion.get("free_wrist_n") is None:  # measured here instead, a push easing off reads as a hold
+            raise SkillFailure(
+                "insertion: no free_wrist_n (the wrist's force in free air before the push, as "
+                "insert_wire writes it): the pull test cannot tell a hold from a push easing off"
+            )
         hole = insertion["hole"].matrix()
         axis = hole[:3, 0]
         self.backend.command_gripper(0.0, grip_n)
@@ -755,8 +760,7 @@ class VerifyConnection(_HoleSkill, GripperSkill):
         # not from here: a wire pushed against the block's face beside the hole still presses
         # the tool back, and that push easing off as the tool pulls read as the clamp's hold
         # (X1.1 moved 8 mm: 3.2 N "held", nothing clamped, the wire fell when let go).
-        free = insertion.get("free_wrist_n")
-        bias = np.asarray(free, dtype=float) if free is not None else self.wrist_force_world()
+        bias = np.asarray(insertion["free_wrist_n"], dtype=float)
         start = self.tcp_now()
         # Pulling on a clamped wire is contact on purpose.
         with self.motion.expect_contact(max(10.0, 3 * pull_n)):

@@ -113,24 +113,26 @@ def test_a_hole_beyond_the_funnels_reach_is_found_by_the_spiral_search(tree_file
     [
         # W2's 3.5 mm wire pushed on the block's face reads the grasp's slip, ~4 N: the push
         # stalls at the mouth, the spiral finds nothing, and it is a collision.
-        ("W2", "X1.2", "collision"),
-        # W1's 2 mm wire bows against the face under less than the RNN's 0.3 N dead zone
-        # (traced: Bullet's contact 1-6 N on the face, the RNN 0 most ticks, the tool 8 mm
-        # on), so the push reports done; the pull test, measured from the wrist in free air,
-        # finds it loose. (Measured from the wrist after the push, the push easing off had
-        # read 3.2 N "held": nothing clamped, the wire fell when let go.)
-        ("W1", "X1.1", "pull test"),
+        ("W2", "X1.2", ("collision",)),
+        # W1's 2 mm wire bows against the face near the RNN's 0.3 N dead zone. Under it
+        # (traced at f17cc87: Bullet's contact 1-6 N on the face, the RNN 0 most ticks, the
+        # tool 8 mm on) the push reports done and the pull test, measured from the wrist in
+        # free air, finds it loose; over it (bf78a01, the retrained regressor and this
+        # install's libraries) all three tries stall at the mouth, a collision. Either is the
+        # safe failure. (Measured from the wrist after the push, the push easing off had read
+        # 3.2 N "held": nothing clamped, the wire fell when let go.)
+        ("W1", "X1.1", ("pull test", "collision")),
     ],
 )
 def test_a_misalignment_beyond_what_contact_corrects_fails_safely_and_puts_the_wire_back(
-    tree_file, tmp_path, wire: str, terminal: str, named: str
+    tree_file, tmp_path, wire: str, terminal: str, named: tuple[str, ...]
 ) -> None:
     result, summary = run_connection(
         tree_file, tmp_path, inject=[f"hole_misaligned:mm=8,terminal={terminal}"], wire=wire, terminal=terminal
     )
     assert result.status == "FAILURE"
     (row,) = summary["connections"]
-    assert row["status"] == "FAILURE" and named in row["failure_reason"], row["failure_reason"]
+    assert row["status"] == "FAILURE" and any(n in row["failure_reason"] for n in named), row["failure_reason"]
     assert row["attempts_by_stage"]["insert until held"] == 3
     names = [e["event"] for e in events(tmp_path)]
     # Pushing against the block's face never tripped the arm's contact monitor.
@@ -354,3 +356,22 @@ def test_a_bent_wires_tail_dragged_on_the_table_does_not_turn_it_in_the_fingers(
     (row,) = summary["connections"]
     assert row["attempts_by_stage"]["insert until held"] == 1
     assert _clamped("W2", "X1.2")
+
+
+BARE_PULL = """
+version: 1
+name: bare_pull
+backend: {kind: pybullet, scene: switchgear, seed: 0}
+blackboard:
+  insertion: {terminal: X1.1, hole: somewhere}
+root:
+  verify_connection: {}
+"""
+
+
+def test_the_pull_test_refuses_an_insertion_that_did_not_measure_the_wrist_in_free_air(tree_file, tmp_path) -> None:
+    # Measured after the push instead, a push easing off as the tool pulls reads as the
+    # clamp's hold (X1.1 moved 8 mm: 3.2 N "held", nothing clamped): no judgement without it.
+    result, summary = run_connection(tree_file, tmp_path, text=BARE_PULL)
+    assert result.status == "FAILURE"
+    assert "no free_wrist_n" in summary["reason"], summary["reason"]
