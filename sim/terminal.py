@@ -14,11 +14,11 @@ millimetre: the spring's edge bears on a patch) it is let go.
 
 A closed clamp is one-way, as a push-in spring is: a push deeper passes it against
 ``push_n`` of spring friction (each tick the hold reads the load it bears along the hole; a
-push of ``push_n`` or more, borne ``PUSH_TICKS`` ticks on end, lowers its cap to ``push_n``,
-and it is re-made where the ferrule has gone, so it never drags it back), a pull meets
-``hold_n``. Measured before this: a
-ferrule clamped where it paused at 9.5 mm held a further push at 4.6 N, and the 3 N grasp
-slid 1.9 mm along the wire in 0.4 s instead.
+push of ``push_n`` or more that gives way inwards, borne ``PUSH_TICKS`` ticks on end, lowers
+its cap to ``push_n``, and it is re-made where the ferrule has gone, so it never drags it
+back), a pull meets ``hold_n``. Measured before this: a ferrule clamped where it paused at
+9.5 mm held a further push at 4.6 N, and the 3 N grasp slid 1.9 mm along the wire in 0.4 s
+instead.
 
 Corner cuts: a real push-in clamp presses on the ferrule all the way in; here the clamp
 closes only on a ferrule that has lain at rest past the line for ``REST_TICKS`` ticks, so a
