@@ -710,7 +710,7 @@ class VerifyConnection(_HoleSkill, GripperSkill):
             "give_m",
             "float",
             0.0005,
-            "a clamp holds pull_n within this much pull (0.08-0.2 mm measured); a ferrule wedged "
+            "a clamp holds pull_n within this much pull (0.01-0.2 mm measured); a ferrule wedged "
             "askew in the bore gave 1.44 mm before it held 4.2 N, unclamped",
             minimum=0.0001,
             maximum=0.02,
