@@ -134,6 +134,7 @@ def episode(job: tuple[str, int, float, float, float]) -> dict:
         result = Runner(prepare(path, options), options).run(backend_factory=Inspected)
         summary = json.loads((Path(tmp) / "run" / "summary.json").read_text())
         events = [json.loads(line) for line in (Path(tmp) / "run" / "events.jsonl").read_text().splitlines()]
+    clamped = truth.get("clamped", False)
     inserted = [e for e in events if e["event"] == "insert.result"]
     grasps = [e for e in events if e["event"] == "grasp.classified"]
     measured = [e for e in events if e["event"] == "correct.measured"]
@@ -143,12 +144,12 @@ def episode(job: tuple[str, int, float, float, float]) -> dict:
         "wire": wire,
         "bend_deg": bend_deg,
         "status": result.status,
-        "ok": result.status == "SUCCESS" and truth.get("clamped", False),
+        "ok": result.status == "SUCCESS" and clamped,
         "reason": summary.get("reason"),
         "reached": bool(inserted),
         "insert_s": inserted[-1]["row"]["insert_s"] if inserted else None,
         "depth_mm": round(1000 * truth.get("depth_m", float("nan")), 2),
-        "clamped": truth.get("clamped", False),
+        "clamped": clamped,
         "d_mm": measured[-1]["distance_mm"] if measured else None,
         "grasps": len(grasps),
         "m_deg": measured[-1]["angle_deg"] if measured else None,

@@ -220,14 +220,16 @@ class Clamp:
         # against a wall and pulled out reads a push on a hold that is letting it out
         # (test_a_push_stalled_in_the_hole...: W1 1.5 mm off the axis, +2.9, +2.2, +1.5 N
         # while it slid out 0.015 mm a tick).
-        pressed = push >= self.spec.push_n and self._deeper_m(client, now) > 0.0
+        deeper = self._deeper_m(client, now)
+        pressed = push >= self.spec.push_n and deeper > 0.0
+        self._push_ticks = self._push_ticks + 1 if pressed and not self._pushed else 0
         if self._pushed:
             if push < PUSH_EASED * self.spec.push_n:
                 self._pushed = False
                 self._rehold(client, wire, now)
-            elif self._deeper_m(client, now) > PUSH_REANCHOR_M:
+            elif deeper > PUSH_REANCHOR_M:
                 self._rehold(client, wire, now)
-        elif pressed and self._push_ticks + 1 >= PUSH_TICKS:
+        elif self._push_ticks >= PUSH_TICKS:
             # Bullet caps every row of the constraint alike: while a push passes, the hold
             # across the hole and against turning is push_n too; the walls keep the ferrule
             # in the bore meanwhile.
@@ -235,7 +237,6 @@ class Clamp:
             self.set_cap(client)
         elif np.linalg.norm(now[:3, 3] - self._anchor[:3, 3]) > SLIP_REANCHOR_M:
             self._rehold(client, wire, now)
-        self._push_ticks = self._push_ticks + 1 if pressed and not self._pushed else 0
 
     def push_load_n(self, client: int) -> float:
         """The load the hold bears along the hole, N: positive, a push deeper; negative, a pull.
