@@ -88,3 +88,22 @@ def test_the_simulator_still_makes_the_presses_the_shipped_regressor_was_trained
     for a, b in zip(now, shipped, strict=True):
         assert a["peak_force_n"] == pytest.approx(b["peak_force_n"], rel=0.01), retrain
         assert a["taxel_total_n"] == pytest.approx(b["taxel_total_n"], rel=0.01), retrain
+
+
+def test_the_shipped_rnn_reads_a_push_on_a_wire_held_at_the_fingertips_row() -> None:
+    # The tree's grasps can leave the wire at the fingertips' row of taxels; the presses the
+    # RNN was first trained on all had it in the pads' middle, and it read W2 pushed back
+    # there at 4.4 N as 0.03 N (median over the loaded frames): the insertion pushed blind.
+    # A grasp 6 mm above the wire's axis, in a world none of the training grasps came from.
+    from sim.training.force_data import collect_presses
+    from sim.training.train_force import windows
+    from skills.learning.force_regressor import load_rnn, predict
+
+    (press,) = collect_presses(777, above_axis_m=0.006, directions=("+x",))
+    x, y = windows([press])
+    loaded = y[:, 0] > 1.0  # the tip pushed back along the wire by more than 1 N
+    assert loaded.sum() > 20
+    model, _ = load_rnn()
+    estimate = predict(model, x)[:, 0]
+    assert np.median(estimate[loaded]) > 0.7 * np.median(y[loaded, 0])
+    assert np.abs(estimate[loaded] - y[loaded, 0]).mean() < 0.8

@@ -1,6 +1,7 @@
 """Tactile-force data as in thesis §4.3.1, in the simulator.
 
-Each grasp: pick a straight wire (W1 or W2, 2 or 3.5 mm) at a varied offset along it, lift
+Each grasp: pick a straight wire (W1 or W2, 2 or 3.5 mm) at a varied offset along it and
+across the pads (from their middle to the fingertips' row, as the tree's grasps leave it), lift
 it, tare the pad; then press the ferrule on a board along +x, ±y, ±z of the wire-terminal
 frame {wt} (x out of the tip, y the pads' normal, as the TCP's y, z completing it: the
 plane {y, z} parallel to the gripper's; the thesis' sixth move, -x, needs something that
@@ -32,6 +33,13 @@ STATION = np.array([[1.0, 0.0, 0.0, 0.45], [0.0, -1.0, 0.0, -0.15], [0.0, 0.0, -
 # Small, so that only the ferrule's end of the wire meets it: the fingers, 17 mm and more
 # behind the ferrule's root, stay clear of it.
 BOARD_HALF = (0.012, 0.012, 0.01)
+# How far above the wire's axis the TCP closes: where across the pads the wire then lies.
+# The tree's grasps leave it anywhere from the pads' middle (rows 1-2, the harness's grasp at
+# the axis) to the fingertips' row (switchgear seed 0's W2 retries: rows 0-1 read 2.74 and
+# 0.47 N, as a grasp 6-7 mm above the axis does). Trained on the middle alone, the RNN read
+# W2 pushed back at the fingertips' row, sliding 5.5 mm in the fingers under 2.4 N of pad
+# shear, as 0-1 N (hole_misaligned:mm=2.5 on X1.2, traced): the push went on blind.
+ABOVE_AXIS_M = (-0.001, 0.007)
 APPROACH_M = 0.004  # start this far from the board (the wire flexes as the hand turns)
 SEARCH_M = 0.012  # the farthest it goes looking for the touch
 TOUCH_N = 0.3  # the wrist force that says the ferrule touched
@@ -84,9 +92,12 @@ def _wire_frame(tcp: np.ndarray, ferrule: np.ndarray) -> np.ndarray:
     return frame
 
 
-def collect_presses(seed: int) -> list[Press]:
+def collect_presses(
+    seed: int, above_axis_m: float | None = None, directions: tuple[str, ...] = DIRECTIONS
+) -> list[Press]:
     """The presses of one grasp (one per direction that completed) in the world of
-    ``seed``; empty if the grasp failed."""
+    ``seed``; empty if the grasp failed. ``above_axis_m`` (else drawn) and ``directions``
+    pin a grasp for a check of the shipped networks."""
     from sim.harness import World
 
     rng = np.random.default_rng([seed, 0xF0CE])
@@ -94,7 +105,10 @@ def collect_presses(seed: int) -> list[Press]:
     try:
         backend = world.backend
         wire = str(rng.choice(["W1", "W2"]))
-        world.pick(wire, force_n=3.0, lift_m=0.10, toward_tip_m=float(rng.uniform(-0.008, 0.010)))
+        toward_tip = float(rng.uniform(-0.008, 0.010))
+        drawn = float(rng.uniform(*ABOVE_AXIS_M))
+        above_axis = drawn if above_axis_m is None else above_axis_m
+        world.pick(wire, force_n=3.0, lift_m=0.10, toward_tip_m=toward_tip, above_axis_m=above_axis)
         if backend.grasped_wire != wire:
             return []
         ferrule_len = world.wire(wire).spec.ferrule_length_m
@@ -102,7 +116,7 @@ def collect_presses(seed: int) -> list[Press]:
         world.follow(world.motion.move_to_pose(STATION, speed=0.5))
         world.wait(0.3)
         presses: list[Press] = []
-        for direction in DIRECTIONS:
+        for direction in directions:
             tcp = world.motion.frame_pose()
             wt = _wire_frame(tcp, world.wire(wire).ferrule_pose())
             axis = {"x": 0, "y": 1, "z": 2}[direction[1]]
