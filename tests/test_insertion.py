@@ -90,19 +90,23 @@ def test_a_hole_off_its_nominal_pose_is_still_inserted(tree_file, tmp_path) -> N
 
 
 @pytest.mark.slow  # about 60 s: `python -m pytest -m slow` runs it
-def test_a_hole_beyond_the_funnels_reach_is_found_by_the_spiral_search(tree_file, tmp_path) -> None:
-    # W2's 4 mm ferrule has 0.5 mm of clearance in its hole; the 1.5 mm funnel and the lateral
-    # compliance took X1.2 moved 2.3 mm on seed 0, not 2.5 mm: without the search all three
-    # tries stalled (at 6.5, 7.5 and 2.2 mm; the switchgear tree with search_radius_m: 0).
-    # With it, the first try stalls at the mouth, sweeps, and goes in 1.1 mm from there.
-    inject = ["hole_misaligned:mm=2.5,terminal=X1.2"]
+def test_a_hole_beyond_the_funnels_reach_is_taken_by_the_lateral_compliance(tree_file, tmp_path) -> None:
+    # W2's 4 mm ferrule has 0.5 mm of clearance in its hole, and the funnel is 1.5 mm; X1.2
+    # moved 3 mm on seed 0. The tip meets the funnel's slope, the RNN reads the wire pushed
+    # across, and the lateral compliance (k_lat) moves the tool onto the hole: in on the
+    # first try (0580b30: peak 0.92 N, clamped at 9.56 mm, the pull test held 4.21 N within
+    # 0.04 mm). Before the RNN was trained on grasps at the fingertips' row it read ~0 N
+    # there and the compliance did nothing: with X1.2 moved 2.5 mm, W2 was pushed in askew
+    # (8.6 mm deep, the estimate 10.3), wedged short of the clamp, and all three tries failed.
+    # (The spiral search for a push stalled on the block's face is not shown by a scenario:
+    # from 3.75 mm on, it finds the funnel but the ferrule wedges, and the tries fail safely.)
+    inject = ["hole_misaligned:mm=3.0,terminal=X1.2"]
     result, summary = run_connection(tree_file, tmp_path, inject=inject, wire="W2", terminal="X1.2")
+    off = np.linalg.inv(Inspected.final["nominal"]["X1.2"]) @ Inspected.final["true"]["X1.2"]
+    assert np.linalg.norm(off[1:3, 3]) > 0.0025  # beyond the funnel and the clearance together
     assert result.status == "SUCCESS", summary["reason"]
     (row,) = summary["connections"]
     assert row["attempts_by_stage"]["insert until held"] == 1
-    searches = [e for e in events(tmp_path) if e["event"] == "insert.search"]
-    assert [e["found"] for e in searches] == [False, True], searches  # stalled, swept, found
-    assert 0.3 < searches[-1]["offset_mm"] <= 1.5  # off where it stalled, within the spiral
     assert _clamped("W2", "X1.2")
     assert Inspected.final["held"] is None
 

@@ -60,6 +60,11 @@ def test_demo_tree_runs_on_the_none_backend(tmp_path) -> None:
     assert "SUCCESS  demo" in result.stdout
     if (tmp_path / "demo" / "tree.svg").exists():
         assert (tmp_path / "demo" / "tree.svg").read_text().lstrip().startswith("<?xml")
+    # What decides a simulated run's path besides the tree and the seed: the libraries' versions.
+    from importlib.metadata import version
+
+    assert summary["libraries"]["numpy"] == version("numpy")
+    assert summary["libraries"]["pybullet"] == version("pybullet")
 
 
 def test_robot_time_is_exact_and_independent_of_the_wall_clock(tree_file, tmp_path) -> None:

@@ -18,6 +18,7 @@ import traceback
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
+from importlib import metadata
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -140,6 +141,23 @@ class _Stopped(Exception):
     """A stop signal came before the tree was first ticked."""
 
 
+# The libraries whose versions decide what a simulated run does (contacts, IK, trajectories,
+# the networks): the same tree and seed on another install can take another path.
+SIMULATION_LIBRARIES = ("numpy", "pybullet", "pin", "ruckig", "coal", "torch", "py_trees", "opencv-python-headless")
+
+
+@functools.cache
+def library_versions() -> dict[str, str | None]:
+    """Installed versions of :data:`SIMULATION_LIBRARIES` (None: not installed)."""
+    versions: dict[str, str | None] = {}
+    for name in SIMULATION_LIBRARIES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
+
+
 class Runner:
     """Ticks one prepared tree on one backend and records the run."""
 
@@ -240,6 +258,7 @@ class Runner:
             "failures_total": events.failures_total,
             "started_utc": started_utc,
             "wiring_bt_version": __version__,
+            "libraries": library_versions(),
         }
         summary.update(events.tables)
         summary.update(events.sections)
