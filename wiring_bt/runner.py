@@ -146,16 +146,21 @@ class _Stopped(Exception):
 SIMULATION_LIBRARIES = ("numpy", "pybullet", "pin", "ruckig", "coal", "torch", "py_trees", "opencv-python-headless")
 
 
-@functools.cache
 def library_versions() -> dict[str, str | None]:
-    """Installed versions of :data:`SIMULATION_LIBRARIES` (None: not installed)."""
-    versions: dict[str, str | None] = {}
+    """Installed versions of :data:`SIMULATION_LIBRARIES` (None: not installed); a fresh
+    dict each call, looked up once per process."""
+    return dict(_library_versions())
+
+
+@functools.cache
+def _library_versions() -> tuple[tuple[str, str | None], ...]:
+    found: list[tuple[str, str | None]] = []
     for name in SIMULATION_LIBRARIES:
         try:
-            versions[name] = metadata.version(name)
+            found.append((name, metadata.version(name)))
         except metadata.PackageNotFoundError:
-            versions[name] = None
-    return versions
+            found.append((name, None))
+    return tuple(found)
 
 
 class Runner:
