@@ -44,7 +44,12 @@ from .wire import Wire
 
 __all__ = ["Clamp", "ClampSpec", "FerruleInHole", "ferrule_in_hole"]
 
-SLIP_REANCHOR_M = 0.0002  # a held ferrule dragged this far has slid: the hold moves with it
+SLIP_REANCHOR_M = 0.0002  # a held ferrule dragged this far has slid: the hold moves with it ...
+# ... if the hold bore at least this share of hold_n: the constraint gives a little under a
+# lesser load and pulls back, and re-anchoring there let a ferrule out by ratchet
+# (test_a_push_stalled_in_the_hole...: W1 cocked 1.5 mm off the axis, re-anchored every
+# 2-3 ticks under pulls of 5-13 N against a 30 N hold, out 3.7 mm in 0.4 s and let go).
+SLIP_SHARE = 0.9
 AT_REST_M_S = 0.002  # the clamp closes on a ferrule moving slower than this along the hole ...
 # ... for this many ticks on end: a push that falters for a tick is not a ferrule at rest
 # (seed 4's W2 was clamped at 9.4 mm on one slow tick mid-push, and the controller's next
@@ -235,7 +240,10 @@ class Clamp:
             # in the bore meanwhile.
             self._pushed = True
             self.set_cap(client)
-        elif np.linalg.norm(now[:3, 3] - self._anchor[:3, 3]) > SLIP_REANCHOR_M:
+        elif (
+            np.linalg.norm(now[:3, 3] - self._anchor[:3, 3]) > SLIP_REANCHOR_M
+            and -push >= SLIP_SHARE * self.spec.hold_n
+        ):
             self._rehold(client, wire, now)
 
     def push_load_n(self, client: int) -> float:
