@@ -147,20 +147,14 @@ SIMULATION_LIBRARIES = ("numpy", "pybullet", "pin", "ruckig", "coal", "torch", "
 
 
 def library_versions() -> dict[str, str | None]:
-    """Installed versions of :data:`SIMULATION_LIBRARIES` (None: not installed); a fresh
-    dict each call, looked up once per process."""
-    return dict(_library_versions())
-
-
-@functools.cache
-def _library_versions() -> tuple[tuple[str, str | None], ...]:
-    found: list[tuple[str, str | None]] = []
+    """Installed versions of :data:`SIMULATION_LIBRARIES` (None: not installed)."""
+    versions: dict[str, str | None] = {}
     for name in SIMULATION_LIBRARIES:
         try:
-            found.append((name, metadata.version(name)))
+            versions[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
-            found.append((name, None))
-    return tuple(found)
+            versions[name] = None
+    return versions
 
 
 class Runner:
