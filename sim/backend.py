@@ -623,26 +623,44 @@ class PyBulletBackend:
             tangential = np.array(c[11]) * c[10] + np.array(c[13]) * c[12]
             shear = rotation.T @ tangential
             by_body.setdefault(c[2], []).append((position, float(c[9]), np.array([shear[0], shear[2]])))
-        clamped = {c[2] for c in self._pad_contacts(self.right_pad_link)}
+        opposite: dict[int, np.ndarray] = {}  # the right pad's friction per body, world frame
+        for c in self._pad_contacts(self.right_pad_link):
+            tangential = np.array(c[11]) * c[10] + np.array(c[13]) * c[12]
+            opposite[c[2]] = opposite.get(c[2], np.zeros(3)) + tangential
         for body, points in by_body.items():
             name = self._wire_by_body(body)
             if name is not None:
                 axis, radii = self._wire(name).axis_samples(spec.line_step_m)
                 local = (axis - origin) @ rotation
-                if body in clamped:
+                shear = sum(shear for _, _, shear in points)
+                if body in opposite:
                     local[:, 1] = 0.0  # on the face: the gap is -radius
-                laid = line_contacts(
-                    spec,
-                    local,
-                    radii,
-                    sum(force for _, force, _ in points),
-                    sum(shear for _, _, shear in points),
-                )
+                    shear = self._shared_shear(shear, opposite[body], rotation)
+                laid = line_contacts(spec, local, radii, sum(force for _, force, _ in points), shear)
                 if laid:
                     contacts += laid
                     continue
             contacts += [PadContact(np.array([pos[0], pos[2]]), force, shear) for pos, force, shear in points]
         return contacts
+
+    @staticmethod
+    def _shared_shear(own_n: np.ndarray, opposite_world_n: np.ndarray, pad_rotation: np.ndarray) -> np.ndarray:
+        """The tactile pad's share of the friction on a body held between both pads: half of
+        the two pads' total, in the pad's (x, z).
+
+        Corner cut, said here and in the README: a body gripped by two pads with friction
+        anchors is statically indeterminate, and PyBullet's solver splits the friction between
+        them (and between the wire's links under each) arbitrarily and drifts. Measured on a
+        held W2 carried through free air (benchmarks/insert.py's seed 1006, nothing else
+        touching it, the wrist reading 0.01 N): the pads carried ±0.2–0.75 N along the wire,
+        equal and opposite, turning over in 0.2 s, and the RNN read that as pushes of up to
+        3.4 N at the hole's mouth. Two like pads, compliant in shear, share what the wire
+        transmits equally; that split is what the pad reads here, so it feels the net force
+        (a push, a pull, the wire's weight) and not the solver's fight. A grip's own locked-in
+        shear, which a real pad keeps from the closing, is thereby not simulated.
+        """
+        opposite = pad_rotation.T @ opposite_world_n
+        return 0.5 * (np.asarray(own_n, dtype=float) + np.array([opposite[0], opposite[2]]))
 
     def tactile(self) -> TactileFrame:
         fault = self.effects.tactile_dropout(self.grasped_wire, self._time_s, self._in_contact_zone)

@@ -355,6 +355,52 @@ def test_the_simulated_pad_sees_a_press_symmetric_and_a_shear_asymmetric(world) 
     assert _asymmetry(shear) > abs(_asymmetry(normal)) + 0.1
 
 
+def _along_wire(backend, link: int, wire) -> float:
+    """The solver's friction on one pad from the wire, along the wire's axis, N."""
+    axis = wire.ferrule_pose()[:3, 0]
+    return sum(
+        float((np.array(c[11]) * c[10] + np.array(c[13]) * c[12]) @ axis)
+        for c in backend._pad_contacts(link)
+        if c[2] == wire.body
+    )
+
+
+def test_a_held_wire_in_free_air_shears_the_pad_by_the_net_force_not_the_solvers_split(world) -> None:
+    # Corner cut (PyBulletBackend._shared_shear): the two pads' friction on a held wire is
+    # indeterminate and the solver's split drifts, equal and opposite; the pad reads half
+    # the pads' total. Carried through free air after a squeeze (as correct_pose does), the
+    # pad must read nearly no shear along the wire; pulled on its ferrule, half the pull.
+    w = world(seed=1006)
+    w.pick("W2", force_n=3.0)
+    backend, wire = w.backend, w.wire("W2")
+    w.gripper(0.0, 8.0, 0.3)
+    w.gripper(0.0, 3.0, 0.3)
+    read, split = [], []
+    for offset in ([0.03, 0.0, 0.0], [0.0, 0.03, 0.0], [0.0, 0.0, -0.03], [-0.03, -0.03, 0.03]):
+        w.move_by(offset, speed_m_s=0.02)
+        w.wait(0.2)
+        axis_in_pad = backend.link_pose("tactile_pad")[:3, :3].T @ wire.ferrule_pose()[:3, 0]
+        shear = sum((c.shear_n for c in backend.pad_contacts()), np.zeros(2))
+        read.append(abs(float(shear @ axis_in_pad[[0, 2]])))
+        split.append(abs(_along_wire(backend, backend.pad_link, wire)))
+    assert max(read) < 0.05, read  # measured 0.0015 N
+    # The fight is there to be cut: 0.15 N here, 0.2-0.75 N on the benchmark's approach.
+    assert max(split) > 0.1, split
+    # A 2 N pull on the ferrule along the wire, toward the tip: the pad reads about 1 N.
+    pulls = []
+    for _ in range(int(0.3 / backend.time_step_s)):
+        tip = wire.ferrule_pose()
+        force = (2.0 * tip[:3, 0]).tolist()
+        p.applyExternalForce(
+            wire.body, wire.ferrule_link, force, tip[:3, 3].tolist(), p.WORLD_FRAME, physicsClientId=backend.client
+        )
+        p.stepSimulation(physicsClientId=backend.client)
+        axis_in_pad = backend.link_pose("tactile_pad")[:3, :3].T @ tip[:3, 0]
+        shear = sum((c.shear_n for c in backend.pad_contacts()), np.zeros(2))
+        pulls.append(float(shear @ axis_in_pad[[0, 2]]))
+    assert abs(np.median(pulls[len(pulls) // 2 :])) == pytest.approx(1.0, abs=0.25), pulls
+
+
 def test_tactile_frames_come_at_40_hz(world) -> None:
     w = world()
     times = set()
