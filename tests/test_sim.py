@@ -386,7 +386,7 @@ def test_a_held_wire_in_free_air_shears_the_pad_by_the_net_force_not_the_solvers
     assert max(read) < 0.05, read  # measured 0.0015 N
     # The fight is there to be cut: 0.15 N here, 0.2-0.75 N on the benchmark's approach.
     assert max(split) > 0.1, split
-    # A 2 N pull on the ferrule along the wire, toward the tip: the pad reads about 1 N.
+    # A 2 N pull on the ferrule along its axis: the pad reads about 1 N (the sum, not the fight).
     pulls = []
     for _ in range(int(0.3 / backend.time_step_s)):
         tip = wire.ferrule_pose()
