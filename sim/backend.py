@@ -38,7 +38,7 @@ from wiring_bt.robot import panda_urdf
 
 from .camera import CameraSpec, MountedCamera, black_frame, look_at
 from .faults import APPROACH_LIFT_M, ApproachError, FaultEffects, check_plan
-from .grasp import SNAG_MIN_SPEED_M_S, Grasp, apply_snag, held_link, set_pad_friction
+from .grasp import SNAG_MIN_SPEED_M_S, Grasp, apply_snag, friction_n, held_link, set_pad_friction
 from .obstacle import Obstacle
 from .poses import link_com_pose, matrix
 from .scene import (
@@ -620,13 +620,11 @@ class PyBulletBackend:
             # is along +normal; friction acts on the pad along +direction × force and on
             # the object along -direction × force (measured: a block pushed along the pad's
             # +x and held by it loads the pad along +x).
-            tangential = np.array(c[11]) * c[10] + np.array(c[13]) * c[12]
-            shear = rotation.T @ tangential
+            shear = rotation.T @ friction_n(c)
             by_body.setdefault(c[2], []).append((position, float(c[9]), np.array([shear[0], shear[2]])))
         opposite: dict[int, np.ndarray] = {}  # the right pad's friction per body, world frame
         for c in self._pad_contacts(self.right_pad_link):
-            tangential = np.array(c[11]) * c[10] + np.array(c[13]) * c[12]
-            opposite[c[2]] = opposite.get(c[2], np.zeros(3)) + tangential
+            opposite[c[2]] = opposite.get(c[2], np.zeros(3)) + friction_n(c)
         for body, points in by_body.items():
             name = self._wire_by_body(body)
             if name is not None:

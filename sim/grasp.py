@@ -72,6 +72,12 @@ def pad_wire_contacts(client: int, robot: int, pad_link: int, wire_body: int) ->
 PAD_SPINNING_FRICTION = 0.0025
 
 
+def friction_n(contact: tuple[Any, ...]) -> np.ndarray:
+    """A PyBullet contact point's friction on its body A (a pad), world frame, N: along each
+    lateral friction direction times its force."""
+    return np.array(contact[11]) * contact[10] + np.array(contact[13]) * contact[12]
+
+
 def set_pad_friction(client: int, robot: int, pads: list[int]) -> None:
     """Friction anchors on and the calibrated spinning friction, on each pad."""
     for pad in pads:

@@ -10,6 +10,7 @@ import pybullet as p
 import pytest
 
 from sim.backend import PyBulletBackend
+from sim.grasp import friction_n
 from sim.harness import World
 from sim.scene import load_scene_file
 from sim.tactile import PadContact, TactileSpec, layer_loads, line_contacts, taxel_pattern
@@ -358,11 +359,7 @@ def test_the_simulated_pad_sees_a_press_symmetric_and_a_shear_asymmetric(world) 
 def _along_wire(backend, link: int, wire) -> float:
     """The solver's friction on one pad from the wire, along the wire's axis, N."""
     axis = wire.ferrule_pose()[:3, 0]
-    return sum(
-        float((np.array(c[11]) * c[10] + np.array(c[13]) * c[12]) @ axis)
-        for c in backend._pad_contacts(link)
-        if c[2] == wire.body
-    )
+    return sum(float(friction_n(c) @ axis) for c in backend._pad_contacts(link) if c[2] == wire.body)
 
 
 def test_a_held_wire_in_free_air_shears_the_pad_by_the_net_force_not_the_solvers_split(world) -> None:
