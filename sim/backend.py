@@ -113,6 +113,7 @@ class PyBulletBackend:
         self.contact_time_step_s = float(physics.get("contact_time_step", 0.001))
         self.contact_zone_m = float(physics.get("contact_zone", 0.015))
         self._in_contact_zone = False
+        self._stepped_dt_s = self.time_step_s  # the step the contacts' forces were last solved at
         self.solver_iterations = int(physics.get("solver_iterations", 50))
         if config.gui and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
             raise UserError("--gui needs a display: DISPLAY is not set (run headless without --gui)")
@@ -248,6 +249,7 @@ class PyBulletBackend:
             self._drive_arm(self._with_approach_error(start + (goal - start) * fraction))
             self._apply_slip()
             p.stepSimulation(physicsClientId=c)
+            self._stepped_dt_s = self.time_step_s
             self._time_s += self.time_step_s
             torques += [s[3] for s in p.getJointStates(self.robot.body, self.robot.arm_joints, physicsClientId=c)]
             reaction += p.getJointState(self.robot.body, self.wrist_joint, physicsClientId=c)[2]
@@ -487,6 +489,18 @@ class PyBulletBackend:
             self._grasp.slip_fault, self._grasp.slip_m = slip
         self._set_asleep(name, False)
 
+    def squeeze_n(self, body: int) -> float:
+        """The two pads' normal force on ``body`` as the last physics step solved it, N.
+
+        Bullet reports a contact's force as its impulse over the time step set now, not the
+        one it was solved at: on the first sub-step after the step turned finer near a mouth,
+        the pads' 16 N read 53 N, and grasp_slip's snag, pulling past what that friction
+        would hold, shot W1 19.5 mm through the fingers in one tick for a fault of 8 mm
+        (traced; tests/test_sim.py)."""
+        normal = sum(c[9] for c in self._pad_contacts(self.pad_link) if c[2] == body)
+        normal += sum(c[9] for c in self._pad_contacts(self.right_pad_link) if c[2] == body)
+        return normal * self.time_step_s / self._stepped_dt_s
+
     def _apply_slip(self) -> None:
         """grasp_slip: while the arm carries the grasped wire, a snag pulls it through the
         fingers (sim/grasp.py) until it has slid the fault's distance."""
@@ -495,8 +509,7 @@ class PyBulletBackend:
             return
         wire = self._wire(grasp.wire)
         pad = self.link_pose("tactile_pad")
-        normal = sum(c[9] for c in self._pad_contacts(self.pad_link) if c[2] == wire.body)
-        normal += sum(c[9] for c in self._pad_contacts(self.right_pad_link) if c[2] == wire.body)
+        normal = self.squeeze_n(wire.body)
         c, robot = self.client, self.robot.body
         pad_velocity = np.array(p.getLinkState(robot, self.pad_link, computeLinkVelocity=True, physicsClientId=c)[6])
         if grasp.slip_fault.get("during", "transport") == "insertion":

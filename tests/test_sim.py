@@ -492,6 +492,24 @@ def test_grasp_slip_slides_the_wire_in_the_fingers(world) -> None:
     assert slide(["grasp_slip:wire=W1,mm=8"]) > 0.005
 
 
+def test_the_squeeze_the_snag_pulls_against_is_the_solved_one_across_a_change_of_step(world) -> None:
+    # The step turns finer as the ferrule nears a mouth (sim/backend.py), where a
+    # grasp_slip:during=insertion snag starts: its pull is friction's limit at this squeeze.
+    w = world()
+    w.pick("W1", lift_m=0.0)
+    body = w.wire("W1").body
+    squeeze = w.backend.squeeze_n(body)
+    assert squeeze == pytest.approx(6.0, rel=0.1)  # 3 N on each pad
+    w.backend.set_time_step(0.001)  # from 1/300 s: Bullet's report is 3.3x over until a step is solved
+    raw = sum(
+        c[9] for c in p.getContactPoints(bodyA=w.backend.robot.body, bodyB=body, physicsClientId=w.backend.client)
+    )
+    assert raw > 2.5 * squeeze
+    assert w.backend.squeeze_n(body) == pytest.approx(squeeze, rel=1e-6)
+    w.tick()
+    assert w.backend.squeeze_n(body) == pytest.approx(6.0, rel=0.1)
+
+
 def test_rope_tangle_crosses_the_rope(world) -> None:
     w = world(scene="reshape", inject=["rope_tangle"])
     w.wait(0.5)
