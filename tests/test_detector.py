@@ -215,3 +215,19 @@ def test_training_on_tiny_data_reduces_the_loss() -> None:
     after = _fixed_batch_loss(model, dataset)
     assert len(history) == 2 and history[1] < history[0]
     assert after < 0.85 * before, (before, after)
+
+
+@pytest.mark.slow  # ~1 min: the training command twice on a few scenes, each from its own fresh data
+def test_the_detector_training_command_reproduces_its_weights(tmp_path) -> None:
+    from sim.training.train_detector import train_detector
+
+    weights = []
+    for name in ("a", "b"):
+        out = tmp_path / f"{name}.pt"
+        train_detector(images=40, seed=3, epochs=1, out=out, progress=False, cache_dir=tmp_path / name, workers=1)
+        weights.append(torch.load(out)["state_dict"])
+    assert weights[0].keys() == weights[1].keys()
+    for key, value in weights[0].items():
+        assert torch.equal(value, weights[1][key]), key
+    with pytest.raises(ValueError, match="one scene"):  # nothing to hold out
+        train_detector(images=20, out=tmp_path / "c.pt", progress=False, cache_dir=tmp_path / "c", workers=1)

@@ -143,3 +143,21 @@ def test_out_of_fold_scores_come_from_models_that_never_saw_the_grasp() -> None:
     assert unseen.shape == (40,)
     assert unseen[10] < 0.5
     assert np.all(unseen[[k for k in range(0, 40, 2) if k != 10]] > 0.5)
+
+
+@pytest.mark.slow  # ~2 min: the training command twice on a dozen grasps, each collected afresh
+def test_the_grasp_classifier_training_command_reproduces_its_weights(tmp_path, monkeypatch) -> None:
+    import torch
+
+    from sim.training.train_grasp import train_grasp_classifier
+
+    weights, thresholds = [], []
+    for name in ("a", "b"):
+        monkeypatch.setenv("WIRING_BT_CACHE", str(tmp_path / name))
+        figures = train_grasp_classifier(grasps=12, seed=3, epochs=20, out=str(tmp_path / f"{name}.pt"), workers=1)
+        assert figures["grasps_from"] == "collected"
+        weights.append(torch.load(tmp_path / f"{name}.pt"))
+        thresholds.append(figures["threshold"])
+    assert thresholds[0] == thresholds[1]
+    for key, value in weights[0].items():
+        assert torch.equal(value, weights[1][key]), key

@@ -38,7 +38,13 @@ TRAINERS = (
         "self-labelled hand-camera images -> the LOOP terminal detector (thesis §2.5.1, ch. 3)",
         _train_detector,
         (
-            Param("images", "int", 3000, "self-labelled images to generate", minimum=20),
+            Param(
+                "images",
+                "int",
+                3000,
+                "self-labelled images to generate (20 a scene; one scene held out at least)",
+                minimum=21,
+            ),
             Param("seed", "int", 0, "seed of the scenes and of training", minimum=0),
             Param("epochs", "int", 0, "training epochs (0: the default schedule)", minimum=0),
             Param("out", "str", "", "weights file (default: the shipped skills/learning/weights/detector.pt)"),

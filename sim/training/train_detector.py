@@ -38,7 +38,7 @@ from skills.learning.detector import (
 )
 from skills.learning.loop import CLASS_NAMES, NUM_CLASSES, f_o2u
 
-from .detector_data import DetectorDataset, load_or_generate
+from .detector_data import VIEWS_PER_EPISODE, DetectorDataset, load_or_generate
 
 __all__ = ["detection_loss", "evaluate_detector", "fit", "train_detector"]
 
@@ -406,6 +406,8 @@ def train_detector(
         ``angle_error_deg`` and the rest of :func:`evaluate_detector`, ``loss_history``,
         ``data_seconds``, ``train_seconds``, ``total_seconds``.
     """
+    if images <= VIEWS_PER_EPISODE:  # one scene: nothing to hold out (the split is by scene)
+        raise ValueError(f"{images} images make one scene of {VIEWS_PER_EPISODE}: more, to hold one out")
     started = time.perf_counter()
     epochs = DEFAULT_EPOCHS if epochs is None else epochs
     out = Path(out) if out is not None else WEIGHTS
