@@ -148,6 +148,7 @@ def episode(job: tuple[str, int, float, float, float]) -> dict:
         "reason": summary.get("reason"),
         "reached": bool(inserted),
         "insert_s": inserted[-1]["row"]["insert_s"] if inserted else None,
+        "turn_deg": inserted[-1]["row"].get("turn_deg") if inserted else None,
         "depth_mm": round(1000 * truth.get("depth_m", float("nan")), 2),
         "clamped": clamped,
         "d_mm": measured[-1]["distance_mm"] if measured else None,

@@ -305,6 +305,22 @@ class InsertWire(_HoleSkill):
             maximum=0.001,
         ),
         Param(
+            "lateral_range_m",
+            "float",
+            _GAINS.lateral_range_m,
+            "the lateral compliance's reach across the hole axis, in all, m",
+            minimum=0.0,
+            maximum=0.01,
+        ),
+        Param(
+            "max_turn_deg",
+            "float",
+            0.0,
+            "closed loop: the largest turn of the tool from its start, in all, deg (0: no bound)",
+            minimum=0.0,
+            maximum=90.0,
+        ),
+        Param(
             "search_radius_m",
             "float",
             0.0,
@@ -432,7 +448,9 @@ class InsertWire(_HoleSkill):
         collision_model = load_collision(_beside(weights, "collision_mlp.pt")) if mode == "open_loop" else None
         if gains["delta_p"] <= 0:
             gains["delta_p"] = float(np.linalg.norm(hole[:3, 3] - goal[:3, 3]))
-        controller = InsertionController(hole, Gains(**gains, period_s=self.clock.period_s))
+        max_turn_deg = gains.pop("max_turn_deg")
+        max_turn = math.radians(max_turn_deg) if max_turn_deg > 0 else math.inf
+        controller = InsertionController(hole, Gains(**gains, max_turn=max_turn, period_s=self.clock.period_s))
         began_s = self.clock.now_s
         servo = self.motion.servo()
         target = start.copy()
@@ -629,6 +647,8 @@ class InsertWire(_HoleSkill):
             "insert_s": round(self.clock.now_s - began_s, 2),
             "peak_force_n": round(peak_n, 2),
         }
+        if mode == "closed_loop":  # how far the controller turned the tool from its start
+            row["turn_deg"] = round(math.degrees(controller.turn(target)), 1)
         if search is not None:  # a spiral search ran: how far off the axis it found the hole (None: not)
             row["search_offset_mm"] = None if found_m is None else round(1000 * found_m, 2)
         if in_hole is not None:

@@ -70,11 +70,19 @@ class Gains:
         period_s: T, s (thesis: 10 ms).
         ball_rho, ball_theta, ball_d: ε_ρr, ε_θy = ε_θz (N) and ε_d (m): done inside them.
         max_theta: the largest rotation per period, rad (a bound the thesis leaves implicit).
+        max_turn: the largest rotation of the tool from its first target, in all, rad (a bound
+            the thesis leaves implicit; ``inf``: none). The target it starts from is already
+            turned onto the measured wire's end, so the turns correct what the side camera
+            missed; a wire wedged in the hole, its tool off the axis, otherwise turns the tool
+            on and on under the lasting force (measured: 26°, its rear swung 16 mm aside).
         k_lat: lateral compliance, m/N per period: the tool moves across the hole axis along
             the force's lateral part beyond ε_θ (not in the thesis, which takes the hole's
             pose as known; 0 by default, the thesis' controller). For a hole known only
             within a tolerance larger than the terminal's clearance.
         max_lateral_m: the largest lateral move per period, m; ``lateral_range_m``: in all.
+            3.5 mm: a hole moved 3 mm (beyond the funnel and the clearance together) is found
+            by the spiral ~1 mm from where the push stalled, and the compliance carries the
+            tool the rest across; with 2 mm it ran out there, the wire bowed and wedged 4-6 mm in.
     """
 
     f_r: float = 0.0
@@ -94,9 +102,10 @@ class Gains:
     ball_theta: float = 0.3
     ball_d: float = 0.0005
     max_theta: float = 0.004
+    max_turn: float = math.inf
     k_lat: float = 0.0
     max_lateral_m: float = 0.00005
-    lateral_range_m: float = 0.002
+    lateral_range_m: float = 0.0035
 
 
 @dataclass(frozen=True)
@@ -125,6 +134,7 @@ class InsertionController:
         samples = math.ceil(self.gains.window_s / self.gains.period_s) + 1  # i = 0 .. ⌈Δ_t/T⌉
         self._history: deque[np.ndarray] = deque(maxlen=samples)
         self.lateral_m = np.zeros(2)  # the lateral compliance's offset so far, along ȳ_h, z̄_h
+        self.reference: np.ndarray | None = None  # the first target's rotation (max_turn's origin)
 
     def errors(self, force_tool: np.ndarray, tool: np.ndarray) -> np.ndarray:
         """e(t) of eq. 4.1 for the force on the wire (tool frame, N) at tool pose ``tool``."""
@@ -164,10 +174,21 @@ class InsertionController:
         )
         m_theta = hole @ local @ np.linalg.inv(hole)
         m_rho[:3, 3] += self._lateral(e_z, e_y) @ np.array([hole[:3, 1], hole[:3, 2]])
+        if self.reference is None:
+            self.reference = np.asarray(target, dtype=float)[:3, :3].copy()
         new_target = m_rho @ m_theta @ target
+        if math.isfinite(g.max_turn) and self.turn(new_target) > max(g.max_turn, self.turn(target)):
+            new_target, theta_y, theta_z = m_rho @ target, 0.0, 0.0  # no further from the start
         done = abs(e_rho) <= g.ball_rho and abs(e_y) <= g.ball_theta and abs(e_z) <= g.ball_theta
         done = done and abs(e_d) <= g.ball_d
         return Step(e, rho_forward, rho_backward, rho, theta_y, theta_z, new_target, bool(done))
+
+    def turn(self, target: np.ndarray) -> float:
+        """How far ``target`` is turned from the first target the controller stepped, rad."""
+        if self.reference is None:
+            return 0.0
+        relative = self.reference.T @ np.asarray(target, dtype=float)[:3, :3]
+        return math.acos(min(1.0, max(-1.0, (float(np.trace(relative)) - 1.0) / 2.0)))
 
     def _lateral(self, along_y: float, along_z: float) -> np.ndarray:
         """This period's lateral move (along ȳ_h, z̄_h), m: the force's part beyond the ball,

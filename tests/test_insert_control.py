@@ -182,6 +182,20 @@ def test_the_lateral_compliance_is_off_by_default_and_moves_along_the_force_beyo
     assert controller.lateral_m == pytest.approx([0.0001, 0.0])
 
 
+def test_the_turn_from_the_start_is_bounded_by_max_turn_and_can_come_back() -> None:
+    hole = _hole()
+    lasting = np.array([0.0, 0.8, 0.0])  # a wire wedged in the hole, pushed along ȳ_h on end
+    unbounded, bounded = InsertionController(hole, Gains()), InsertionController(hole, Gains(max_turn=math.radians(5)))
+    free = held = _tool(hole, 0.04)
+    for _ in range(300):
+        free = unbounded.step(lasting, free, tip_depth_m=0.004).target
+        held = bounded.step(lasting, held, tip_depth_m=0.004).target
+    assert math.degrees(unbounded.turn(free)) > 20.0  # 300 periods at ~1.4 mrad each
+    assert math.degrees(bounded.turn(held)) == pytest.approx(5.0, abs=math.degrees(Gains().max_theta))
+    back = bounded.step(-lasting, held, tip_depth_m=0.004)  # the other way: it turns back
+    assert bounded.turn(back.target) < bounded.turn(held) and back.theta_z != 0.0
+
+
 def test_the_spiral_search_sweeps_the_disc_at_its_speed_and_stops_at_its_radius() -> None:
     search = SpiralSearch(pitch_m=0.0006, radius_m=0.0015, speed_m_s=0.003, period_s=0.01)
     path, moves = [search.offset()], []

@@ -92,14 +92,16 @@ def test_a_hole_off_its_nominal_pose_is_still_inserted(tree_file, tmp_path) -> N
 @pytest.mark.slow  # about 60 s: `python -m pytest -m slow` runs it
 def test_a_hole_beyond_the_funnels_reach_is_taken_by_the_lateral_compliance(tree_file, tmp_path) -> None:
     # W2's 4 mm ferrule has 0.5 mm of clearance in its hole, and the funnel is 1.5 mm; X1.2
-    # moved 3 mm on seed 0. The tip meets the funnel's slope, the RNN reads the wire pushed
-    # across, and the lateral compliance (k_lat) moves the tool onto the hole: in on the
-    # first try (0580b30: peak 0.92 N, clamped at 9.56 mm, the pull test held 4.21 N within
-    # 0.04 mm). Before the RNN was trained on grasps at the fingertips' row it read ~0 N
-    # there and the compliance did nothing: with X1.2 moved 2.5 mm, W2 was pushed in askew
-    # (8.6 mm deep, the estimate 10.3), wedged short of the clamp, and all three tries failed.
-    # (The spiral search for a push stalled on the block's face is not shown by a scenario:
-    # from 3.75 mm on, it finds the funnel but the ferrule wedges, and the tries fail safely.)
+    # moved 3 mm on seed 0. The tip lands on the block's face beside the funnel; the push
+    # stalls (the first touches chatter: ~1 N across the hole in 10-30 ms knocks, which
+    # the pads do not feel), the spiral finds the funnel ~1 mm from there, and in the funnel
+    # the RNN reads the wire pushed across, 0.4-0.9 N, and the lateral compliance (k_lat)
+    # carries the tool the rest of the way across: in on the first try (clamped at 10.7 mm,
+    # the pull test held 3.35 N within 0.04 mm, the tool turned 7.2°). With the compliance's
+    # reach at 2 mm it ran out there and the turns took over, 26° of them, the tool's rear
+    # swinging 16 mm aside and the ferrule wedged 4-6 mm in: all three tries failed safely
+    # (traced at 42f7a74). Before the RNN was trained on grasps at the fingertips' row it
+    # read ~0 N in the funnel and the compliance did nothing (W2 pushed in askew, 8.6 mm).
     inject = ["hole_misaligned:mm=3.0,terminal=X1.2"]
     result, summary = run_connection(tree_file, tmp_path, inject=inject, wire="W2", terminal="X1.2")
     off = np.linalg.inv(Inspected.final["nominal"]["X1.2"]) @ Inspected.final["true"]["X1.2"]
