@@ -217,7 +217,7 @@ def test_training_on_tiny_data_reduces_the_loss() -> None:
     assert after < 0.85 * before, (before, after)
 
 
-@pytest.mark.slow  # ~1 min: the training command twice on a few scenes, each from its own fresh data
+@pytest.mark.slow  # ~15 s: the training command twice on two scenes, each from its own fresh data
 def test_the_detector_training_command_reproduces_its_weights(tmp_path) -> None:
     from sim.training.train_detector import train_detector
 
