@@ -38,6 +38,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
+import pinocchio as pin
 
 __all__ = ["Gains", "InsertionController", "SpiralSearch", "Step", "sat"]
 
@@ -187,8 +188,7 @@ class InsertionController:
         """How far ``target`` is turned from the first target the controller stepped, rad."""
         if self.reference is None:
             return 0.0
-        relative = self.reference.T @ np.asarray(target, dtype=float)[:3, :3]
-        return math.acos(min(1.0, max(-1.0, (float(np.trace(relative)) - 1.0) / 2.0)))
+        return float(np.linalg.norm(pin.log3(self.reference.T @ np.asarray(target, dtype=float)[:3, :3])))
 
     def _lateral(self, along_y: float, along_z: float) -> np.ndarray:
         """This period's lateral move (along ȳ_h, z̄_h), m: the force's part beyond the ball,
