@@ -79,6 +79,11 @@ class WireSpec:
     # friction alone, takes no set, and cannot pass through itself.
     plastic: bool = True
     self_collision: bool = False
+    # Drawn as the solid it is (a mesh; see _along_x), not as Bullet's primitive, which the
+    # renderer inflates by 1 mm all round. False, the primitive, for now: a corner (README)
+    # until the models that learn from renders (detector, grasp classifier's side-camera
+    # labels, rope segmenter, DQN) are trained on exact wires and the benchmarks rerun.
+    exact_visual: bool = False
 
     @property
     def radius_m(self) -> float:
@@ -119,8 +124,17 @@ def bad_crimped(spec: WireSpec) -> WireSpec:
     )
 
 
-def _along_x(client: int, geometry: int, radius: float, length: float, rgba: Sequence[float]) -> tuple[int, int]:
-    """Collision and visual shapes of a capsule or cylinder from x = 0 to x = length."""
+def _along_x(
+    client: int, geometry: int, radius: float, length: float, rgba: Sequence[float], exact_visual: bool = False
+) -> tuple[int, int]:
+    """Collision and visual shapes of a capsule or cylinder from x = 0 to x = length (a
+    capsule's caps reach ``radius`` beyond both ends, as Bullet's capsule does).
+
+    The visual is a mesh of the same solid unless ``exact_visual`` is False: PyBullet's
+    TinyRenderer draws a primitive capsule or cylinder as the convex hull of its points
+    with Bullet's 1 mm collision margin around it (measured: an 18 × Ø2.6 mm cylinder
+    renders 20.0 × 4.6 mm, a box exactly), so every camera saw a wire 2 mm thicker and a
+    ferrule 1 mm longer than the solid the fingers and the terminal touch."""
     centre = [length / 2, 0, 0]
     collision = p.createCollisionShape(
         geometry,
@@ -130,16 +144,75 @@ def _along_x(client: int, geometry: int, radius: float, length: float, rgba: Seq
         collisionFrameOrientation=_Z_TO_X,
         physicsClientId=client,
     )
-    visual = p.createVisualShape(
-        geometry,
-        radius=radius,
-        length=length,
-        rgbaColor=list(rgba),
-        visualFramePosition=centre,
-        visualFrameOrientation=_Z_TO_X,
-        physicsClientId=client,
-    )
+    if exact_visual:
+        vertices, normals, indices = _round_mesh(radius, length, caps=geometry == p.GEOM_CAPSULE)
+        visual = p.createVisualShape(
+            p.GEOM_MESH,
+            vertices=vertices,
+            normals=normals,
+            indices=indices,
+            rgbaColor=list(rgba),
+            physicsClientId=client,
+        )
+    else:
+        visual = p.createVisualShape(
+            geometry,
+            radius=radius,
+            length=length,
+            rgbaColor=list(rgba),
+            visualFramePosition=centre,
+            visualFrameOrientation=_Z_TO_X,
+            physicsClientId=client,
+        )
     return collision, visual
+
+
+MESH_SIDES = 24  # facets around a wire's mesh (a Ø3.5 mm wire's facet is 0.46 mm wide)
+CAP_RINGS = 4  # latitude rings in a capsule's hemispherical cap
+
+
+def _round_mesh(radius: float, length: float, caps: bool) -> tuple[list, list, list]:
+    """A cylinder of ``radius`` along x from 0 to ``length`` as a triangle mesh, closed by
+    flat ends or (``caps``) hemispheres: vertices, per-vertex normals, indices (outward)."""
+    angles = np.linspace(0.0, 2 * math.pi, MESH_SIDES, endpoint=False)
+    ring = np.column_stack([np.cos(angles), np.sin(angles)])
+    vertices: list[list[float]] = []
+    normals: list[list[float]] = []
+    indices: list[int] = []
+
+    def band(x0: float, r0: float, n0: np.ndarray, x1: float, r1: float, n1: np.ndarray) -> None:
+        # A ring of quads from circle (x0, r0) to (x1, r1); n0/n1 (x, radial) their normals.
+        start = len(vertices)
+        for x, r, n in ((x0, r0, n0), (x1, r1, n1)):
+            for c, s in ring:
+                vertices.append([x, r * c, r * s])
+                normals.append([float(n[0]), float(n[1]) * c, float(n[1]) * s])
+        k = MESH_SIDES
+        for i in range(k):
+            j = (i + 1) % k
+            indices.extend([start + i, start + j, start + k + j, start + i, start + k + j, start + k + i])
+
+    band(0.0, radius, np.array([0.0, 1.0]), length, radius, np.array([0.0, 1.0]))
+    if caps:
+        # Latitudes from the equator (radial normal) to the pole (axial normal), both ends.
+        phis = np.linspace(0.0, math.pi / 2, CAP_RINGS + 1)
+        for a, b in itertools.pairwise(phis):
+            na, nb = np.array([math.sin(a), math.cos(a)]), np.array([math.sin(b), math.cos(b)])
+            band(length + radius * na[0], radius * na[1], na, length + radius * nb[0], radius * nb[1], nb)
+            flip_a, flip_b = na * [-1, 1], nb * [-1, 1]
+            band(-radius * nb[0], radius * nb[1], flip_b, -radius * na[0], radius * na[1], flip_a)
+    else:
+        for x, nx in ((0.0, -1.0), (length, 1.0)):
+            centre = len(vertices)
+            vertices.append([x, 0.0, 0.0])
+            normals.append([nx, 0.0, 0.0])
+            for c, s in ring:
+                vertices.append([x, radius * c, radius * s])
+                normals.append([nx, 0.0, 0.0])
+            for i in range(MESH_SIDES):
+                a, b = centre + 1 + i, centre + 1 + (i + 1) % MESH_SIDES
+                indices.extend([centre, b, a] if nx > 0 else [centre, a, b])
+    return vertices, normals, indices
 
 
 def _capsule_inertia(mass: float, radius: float, length: float, scale: float) -> list[float]:
@@ -218,9 +291,9 @@ class Wire:
             raise ValueError(f"rest angles: expected {2 * (n - 1)} values, got {self.rest.shape}")
         length, radius = spec.segment_length_m, spec.radius_m
         seg_mass = spec.mass_per_m_kg * length
-        capsule, capsule_visual = _along_x(client, p.GEOM_CAPSULE, radius, length, spec.rgba)
+        capsule, capsule_visual = _along_x(client, p.GEOM_CAPSULE, radius, length, spec.rgba, spec.exact_visual)
         f_len, f_rad = spec.ferrule_length_m, spec.ferrule_diameter_m / 2
-        ferrule, ferrule_visual = _along_x(client, p.GEOM_CYLINDER, f_rad, f_len, spec.ferrule_rgba)
+        ferrule, ferrule_visual = _along_x(client, p.GEOM_CYLINDER, f_rad, f_len, spec.ferrule_rgba, spec.exact_visual)
         knuckle_mass = seg_mass * 0.05
         masses, collisions, visuals, positions, inertial_pos, parents, axes = [], [], [], [], [], [], []
         inertias = []

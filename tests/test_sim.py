@@ -594,3 +594,44 @@ def test_shear_along_a_wire_across_the_whole_pad_shows_on_the_taxels() -> None:
     assert abs(_asymmetry(taxel_pattern(spec, line_contacts(spec, line, radii, 3.0, np.zeros(2))))) < 1e-9
     # The shear moves load but adds none: the pad still reads the normal force.
     assert taxel_pattern(spec, line_contacts(spec, line, radii, 3.0, np.array([2.0, 0.0]))).sum() == pytest.approx(3.0)
+
+
+def _rendered_ferrule_mm(exact: bool) -> tuple[float, float]:
+    """Length and width of a W1 ferrule as the TinyRenderer draws it, seen square-on from
+    1 m away through a narrow lens (0.02 mm per pixel on the wire's plane)."""
+    import math
+    from dataclasses import replace
+
+    from sim.wire import wire_2mm
+
+    client = p.connect(p.DIRECT)
+    try:
+        spec = replace(wire_2mm("W1", (0.8, 0.1, 0.1, 1.0)), exact_visual=exact)
+        root = np.eye(4)
+        root[:3, 3] = [-spec.length_m + spec.ferrule_length_m / 2, 0.0, 0.0]  # ferrule centred
+        wire = Wire(client, spec, root)
+        size, span_m = 1600, 0.032
+        fov = 2 * math.degrees(math.atan(span_m / 2 / 1.0))
+        view = p.computeViewMatrix([0, 0, 1.0], [0, 0, 0], [0, 1, 0], physicsClientId=client)
+        projection = p.computeProjectionMatrixFOV(fov, 1.0, 0.5, 1.5, physicsClientId=client)
+        image = p.getCameraImage(
+            size, size, view, projection, renderer=p.ER_TINY_RENDERER,
+            flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX, physicsClientId=client,
+        )  # fmt: skip
+        seg = np.reshape(image[4], (size, size))
+        rows, cols = np.nonzero(((seg & ((1 << 24) - 1)) == wire.body) & ((seg >> 24) - 1 == wire.ferrule_link))
+        mm_per_px = 1000 * span_m / size
+        return (np.ptp(cols) + 1) * mm_per_px, (np.ptp(rows) + 1) * mm_per_px
+    finally:
+        p.disconnect(client)
+
+
+def test_a_wire_drawn_as_a_mesh_renders_the_solid_it_is_and_bullet_s_primitive_does_not() -> None:
+    # The corner the README names: Bullet's primitive cylinder is drawn 1 mm larger all
+    # round (its hull's collision margin); the mesh (WireSpec.exact_visual) is the solid.
+    length, width = _rendered_ferrule_mm(exact=True)
+    assert length == pytest.approx(18.0, abs=0.15)
+    assert width == pytest.approx(2.6, abs=0.15)
+    length, width = _rendered_ferrule_mm(exact=False)  # measured: 19.82 × 4.62 mm
+    assert length == pytest.approx(19.8, abs=0.15)
+    assert width == pytest.approx(4.6, abs=0.15)
