@@ -137,8 +137,10 @@ def test_the_dqn_training_command_reproduces_its_weights(tmp_path) -> None:
     runs = []
     for name in ("a", "b"):
         out = tmp_path / f"{name}.pt"
-        figures = train_reshape_dqn(demonstrations=3, autonomous=2, seed=1, out=str(out), workers=1, progress=False)
-        assert figures["demonstrations"] == 3 and figures["updates"] == 5 * 8
+        figures = train_reshape_dqn(
+            demonstrations=3, autonomous=2, seed=1, out=str(out), workers=1, progress=False, pretrain_updates=10
+        )
+        assert figures["demonstrations"] == 3 and figures["updates"] == 5 * 8 + 10
         runs.append(torch.load(out))
     for key, value in runs[0].items():
         assert torch.equal(value, runs[1][key]), key

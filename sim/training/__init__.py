@@ -106,6 +106,7 @@ TRAINERS = (
             Param("seed", "int", 0, "seed of the worlds and of training", minimum=0),
             Param("out", "str", "", "weights file (default: the shipped reshape_dqn.pt)"),
             Param("workers", "int", 2, "worlds run side by side, one process each", minimum=1),
+            Param("pretrain_updates", "int", 0, "updates on the demonstrations alone before the agent acts", minimum=0),
         ),
         origin="sim",
     ),

@@ -5,13 +5,16 @@ As §5.5.6 says:
 - the shaped reward of eq. 5.3 (k = 10; k/2 for an overlap loss; 0 for a void grasp);
 - prioritised experience replay, stochastic rank-based (P(i) ∝ rank(i)^-α, α = 0.7, with
   importance weights, β = 0.5), batches of 132, Adam at 1e-4, γ = 0.5;
-- first demonstrations (the scripted expert picks, the agent only records: 200 transitions,
-  the target changed as soon as q reaches q_Th = 0.5), then autonomous exploration
+- first demonstrations (the scripted expert picks, the agent only records: 200 transitions),
+  then autonomous exploration
   (ε-greedy from 0.7 down to 0.1; q_Th raised by 0.1 every 50 transitions up to 0.8);
 - 30 target shapes (:data:`skills.reshape_shapes.TARGET_SHAPES`), changed every 15
   transitions or whenever q reaches q_Th.
-One departure: the demonstrated transitions also carry DQfD's large-margin loss (see
-:data:`MARGIN`), so that the expert's cells lead the DQN's choice from the start.
+Two departures: the demonstrated transitions also carry DQfD's large-margin loss (see
+:data:`MARGIN`), so that the expert's cells lead the DQN's choice; and a demonstration's
+target is changed when q reaches the skill's goal, 0.9, not q_Th = 0.5 (see
+:data:`DEMO_Q_THRESHOLD`). DQfD's pre-training on the demonstrations before the agent acts
+is an option (``pretrain_updates``), off: it did worse (see :data:`PRETRAIN_UPDATES`).
 The target y = r + γ·Q(s', argmax_a' Q(s', a')) takes a' over valid cells (the rope's), with
 a target network refreshed every 100 updates; a transition that reaches q_Th ends its
 episode (y = r). Mirror images of every transition (the cell and its physics are
@@ -46,9 +49,20 @@ LEARNING_RATE = 1e-4
 ALPHA, BETA = 0.7, 0.5
 EPSILON = (0.7, 0.1)
 Q_THRESHOLD = (0.5, 0.8)
+# The demonstrations' q_Th (§5.5.6 has 0.5): the skill's goal. With 0.5 every demonstrated
+# transition started below q 0.5, so the DQN never saw the expert's choice where it then
+# failed: the DQN of 100 + 150 transitions so brought the rope to q 0.7-0.85 and then
+# picked cells that moved it a little each time (0.500 in < 12 steps); with 0.9 and
+# 200 + 300 transitions, 0.600 (benchmarks/reshape.py, 30 scenarios).
+DEMO_Q_THRESHOLD = 0.9
 Q_STEP, Q_EVERY = 0.1, 50
 RETARGET_EVERY = 15
 UPDATES_PER_TRANSITION = 8
+# DQfD's pre-training (Hester et al. 2018): once the demonstrations are in, this many updates
+# on them alone before the agent acts (~0.1 s each). Off: with 2000 (seed 0, 200 + 300
+# transitions) the DQN reached q > 0.9 in < 12 steps on 14 of the benchmark's 30 scenarios,
+# without it on 18.
+PRETRAIN_UPDATES = 0
 # Demonstrations as DQfD uses them (a departure from §5.5.6, where they only fill the
 # replay): a large-margin loss keeps the expert's cell above every other valid cell by
 # MARGIN (k/2: a gain's reward above a loss'). Without it, 100 + 150 transitions left a DQN
@@ -244,6 +258,7 @@ def train_reshape_dqn(
     out: str = "",
     workers: int = 2,
     progress: bool = True,
+    pretrain_updates: int = PRETRAIN_UPDATES,
 ) -> dict[str, Any]:
     """Demonstrations, then autonomous exploration, learning after every transition."""
     from skills.reshape import random_cell
@@ -284,7 +299,7 @@ def train_reshape_dqn(
             retarget(w, True)
         while done < total:
             demo = done < demonstrations
-            q_threshold = Q_THRESHOLD[0]
+            q_threshold = DEMO_Q_THRESHOLD
             if not demo:
                 q_threshold = min(Q_THRESHOLD[1], Q_THRESHOLD[0] + Q_STEP * ((done - demonstrations) // Q_EVERY))
             epsilon = EPSILON[0] + (EPSILON[1] - EPSILON[0]) * max(0, done - demonstrations) / max(1, autonomous)
@@ -312,7 +327,8 @@ def train_reshape_dqn(
                 done += 1
                 since_target[w] += 1
                 bar.update(1)
-                for _ in range(UPDATES_PER_TRANSITION):
+                last_demo = demo and done == demonstrations
+                for _ in range(UPDATES_PER_TRANSITION + (pretrain_updates if last_demo and autonomous else 0)):
                     losses.append(learn(model, target_net, optimiser, replay))
                     updates += 1
                     if updates % TARGET_SYNC == 0:
@@ -335,6 +351,8 @@ def train_reshape_dqn(
         "seed": seed,
         "workers": workers,
         "updates": updates,
+        "pretrain_updates": pretrain_updates if demonstrations and autonomous else 0,
+        "demo_q_threshold": DEMO_Q_THRESHOLD,
         "targets_reached": reached,
         "void_grasps": voids,
         "mean_reward_demonstrations": round(float(np.mean(rewards[:demonstrations])), 3),
