@@ -133,7 +133,7 @@ def _along_x(
     The visual is a mesh of the same solid unless ``exact_visual`` is False: PyBullet's
     TinyRenderer draws a primitive capsule or cylinder as the convex hull of its points
     with Bullet's 1 mm collision margin around it (measured: an 18 × Ø2.6 mm cylinder
-    renders 20.0 × 4.6 mm, a box exactly), so every camera saw a wire 2 mm thicker and a
+    renders 19.8-20.0 × 4.6 mm, a box as it is), so every camera saw a wire 2 mm thicker and a
     ferrule 1 mm longer than the solid the fingers and the terminal touch."""
     centre = [length / 2, 0, 0]
     collision = p.createCollisionShape(

@@ -49,8 +49,8 @@ LEARNING_RATE = 1e-4
 ALPHA, BETA = 0.7, 0.5
 EPSILON = (0.7, 0.1)
 Q_THRESHOLD = (0.5, 0.8)
-# The demonstrations' q_Th (§5.5.6 has 0.5): the skill's goal. With 0.5 every demonstrated
-# transition started below q 0.5, so the DQN never saw the expert's choice where it then
+# The demonstrations' q_Th (§5.5.6 has 0.5): the skill's goal. With 0.5 hardly a demonstrated
+# transition started above q 0.5, so the DQN never saw the expert's choice where it then
 # failed: the DQN of 100 + 150 transitions so brought the rope to q 0.7-0.85 and then
 # picked cells that moved it a little each time (0.500 in < 12 steps); with 0.9 and
 # 200 + 300 transitions, 0.600 (benchmarks/reshape.py, 30 scenarios).
