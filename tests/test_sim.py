@@ -10,6 +10,7 @@ import pybullet as p
 import pytest
 
 from sim.backend import PyBulletBackend
+from sim.camera import decode_segmentation
 from sim.grasp import friction_n
 from sim.harness import World
 from sim.scene import load_scene_file
@@ -618,8 +619,8 @@ def _rendered_ferrule_mm(exact: bool) -> tuple[float, float]:
             size, size, view, projection, renderer=p.ER_TINY_RENDERER,
             flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX, physicsClientId=client,
         )  # fmt: skip
-        seg = np.reshape(image[4], (size, size))
-        rows, cols = np.nonzero(((seg & ((1 << 24) - 1)) == wire.body) & ((seg >> 24) - 1 == wire.ferrule_link))
+        bodies, links = decode_segmentation(np.reshape(image[4], (size, size)))
+        rows, cols = np.nonzero((bodies == wire.body) & (links == wire.ferrule_link))
         mm_per_px = 1000 * span_m / size
         return (np.ptp(cols) + 1) * mm_per_px, (np.ptp(rows) + 1) * mm_per_px
     finally:

@@ -277,6 +277,7 @@ def train_reshape_dqn(
     replay = RankReplay(rng)
     worlds = Worlds(workers, seed)
     total = demonstrations + autonomous
+    pretrain = pretrain_updates if demonstrations and autonomous else 0  # once, between the phases
     done = 0
     updates = 0
     losses: list[float] = []
@@ -328,7 +329,7 @@ def train_reshape_dqn(
                 since_target[w] += 1
                 bar.update(1)
                 last_demo = demo and done == demonstrations
-                for _ in range(UPDATES_PER_TRANSITION + (pretrain_updates if last_demo and autonomous else 0)):
+                for _ in range(UPDATES_PER_TRANSITION + (pretrain if last_demo else 0)):
                     losses.append(learn(model, target_net, optimiser, replay))
                     updates += 1
                     if updates % TARGET_SYNC == 0:
@@ -351,7 +352,7 @@ def train_reshape_dqn(
         "seed": seed,
         "workers": workers,
         "updates": updates,
-        "pretrain_updates": pretrain_updates if demonstrations and autonomous else 0,
+        "pretrain_updates": pretrain,
         "demo_q_threshold": DEMO_Q_THRESHOLD,
         "targets_reached": reached,
         "void_grasps": voids,
