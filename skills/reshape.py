@@ -34,6 +34,8 @@ from .base import SkillFailure
 from .motion import CLOSED_ON_NOTHING_M, MotionSkill, fingers_stopped, follow_handle
 from .perception.geometry import pixel_ray, project
 from .perception.rope import (
+    GRID_COLS,
+    GRID_ROWS,
     NoRope,
     RopePath,
     cell_centre,
@@ -189,8 +191,52 @@ def resolve_target(target: str, camera: TableCamera, segment: Any) -> Target:
         heading_deg = float(heading) if heading else 90.0
     except ValueError:
         raise UserError(f"target '{target}': expected NAME or NAME@HEADING_DEG") from None
-    centre = camera.to_table(np.array([[camera.shape[1] / 2, camera.shape[0] / 2]]))[0]
-    return target_from_points(target, shape_points(name, tuple(centre), heading_deg), camera)
+    return named_target(name, heading_deg, camera, label=target)
+
+
+# Where a named shape lies: near the view's centre, on the grid where it runs through the
+# cells rather than along their edges. q counts cells (g_Th: 4 % of a cell's pixels), so a
+# target drawn along a cell edge marks the cells on both sides, and a rope lying 2 px to
+# one side of it misses half of them: centred on the view's centre (a corner of four cells),
+# straight@90 ran exactly along a row edge, and a rope 4 px off any of the 30 shapes scored
+# q 0.817 on the mean of the nine shifts (0, ±4 px) against 0.938 placed so. Searched over
+# offsets that span one cell (a step of a sixth), the first best kept: deterministic.
+PLACEMENT_SHIFT_PX = 4.0
+PLACEMENT_STEPS = 6
+
+
+def placement_tolerance(target: Target, shape: tuple[int, int], shift_px: float = PLACEMENT_SHIFT_PX) -> float:
+    """The mean q of the target's own path, drawn as the rope is seen, moved by 0 and
+    ±``shift_px`` in u and v: how much a rope lying a few pixels off the target keeps."""
+    width = 3  # the rope's width in the top camera's image (ROPE_WIDTH_M, ~3.1 px)
+    dense = resample(target.path.points_px, 200)
+    scores = []
+    for du in (-shift_px, 0.0, shift_px):
+        for dv in (-shift_px, 0.0, shift_px):
+            mask = np.zeros(shape, np.uint8)
+            cv2.polylines(mask, [(dense + np.array([du, dv])).round().astype(np.int32)], False, 1, width)
+            scores.append(overlap(state(spatial_grid(mask.astype(bool)), target.grid)))
+    return float(np.mean(scores))
+
+
+def named_target(name: str, heading_deg: float, camera: TableCamera, label: str | None = None) -> Target:
+    """Shape ``name`` turned to ``heading_deg``, placed near the view's centre where a rope
+    lying a few pixels off it keeps the most of q (PLACEMENT_*: within half a cell of the
+    centre either way)."""
+    h, w = camera.shape
+    cell_w, cell_h = w / GRID_COLS, h / GRID_ROWS
+    best: tuple[float, Target] | None = None
+    for i in range(PLACEMENT_STEPS):
+        for j in range(PLACEMENT_STEPS):
+            du = cell_w * (i / PLACEMENT_STEPS - 0.5)
+            dv = cell_h * (j / PLACEMENT_STEPS - 0.5)
+            centre = camera.to_table(np.array([[w / 2 + du, h / 2 + dv]]))[0]
+            candidate = target_from_points(label or name, shape_points(name, tuple(centre), heading_deg), camera)
+            score = placement_tolerance(candidate, camera.shape)
+            if best is None or score > best[0]:
+                best = (score, candidate)
+    assert best is not None
+    return best[1]
 
 
 # -- deciding ------------------------------------------------------------------------------

@@ -316,6 +316,28 @@ def test_every_target_shape_is_the_rope_s_length_and_lies_in_the_view() -> None:
         assert (pixels >= 0).all() and (pixels[:, 0] < 480).all() and (pixels[:, 1] < 360).all()
 
 
+def test_a_named_target_lies_on_the_grid_where_a_rope_a_few_pixels_off_it_still_meets_it() -> None:
+    from skills.reshape import named_target, placement_tolerance, resolve_target, target_from_points
+    from skills.reshape_shapes import shape_points
+
+    camera = _camera()
+    centre_px = np.array([240.0, 180.0])  # a corner of four cells: rows 4-5, columns 7-8
+    # Centred on the view, straight@90 runs along the edge between rows 4 and 5: its 3 px
+    # line marks both rows (1.5 px of each 36 px cell is 4 %, g_Th), and a rope a few
+    # pixels to either side meets one row of them.
+    centred = target_from_points(
+        "straight", shape_points("straight", tuple(camera.to_table(centre_px[None])[0]), 90.0), camera
+    )
+    assert centred.grid.sum(axis=1).tolist().count(0) == 8  # two rows marked
+    placed = named_target("straight", 90.0, camera)
+    assert placed.grid.sum(axis=1).tolist().count(0) == 9  # one row
+    assert placement_tolerance(centred, camera.shape) < 0.75 < 0.9 < placement_tolerance(placed, camera.shape)
+    # Near the view's centre still (within half a cell), and the skill's target is the same.
+    offset = placed.path.points_px.mean(axis=0) - centred.path.points_px.mean(axis=0)
+    assert (np.abs(offset) <= [15.0, 18.0]).all()
+    assert np.array_equal(resolve_target("straight@90", camera, segment=None).grid, placed.grid)
+
+
 def test_a_key_points_file_or_a_bad_target_is_checked_before_anything_moves(tmp_path) -> None:
     from skills.reshape import check_target, resolve_target
     from wiring_bt.errors import UserError

@@ -24,15 +24,14 @@ from skills.reshape import (
     TableCamera,
     Target,
     choosable,
+    named_target,
     observe,
     park,
     pick_and_drop,
     plan_action,
     poses_for,
     refused_after,
-    target_from_points,
 )
-from skills.reshape_shapes import shape_points
 from wiring_bt.backend import BackendConfig
 from wiring_bt.drive import Driver
 from wiring_bt.faults import FaultPlan, parse_fault
@@ -93,12 +92,10 @@ class ReshapeEnv:
         self.truth = truth  # each observation also grids the rope's true pixels (truth_grid)
 
     def set_target(self, target: tuple[str, float]) -> None:
-        """Aim at shape ``name`` turned to ``heading`` degrees, centred in the view."""
+        """Aim at shape ``name`` turned to ``heading`` degrees, placed as the skill places a
+        named target (near the view's centre, on the grid: :func:`skills.reshape.named_target`)."""
         name, heading = target
-        centre = self.camera.to_table(np.array([[self.camera.shape[1] / 2, self.camera.shape[0] / 2]]))[0]
-        self.target: Target = target_from_points(
-            f"{name}@{heading:g}", shape_points(name, tuple(centre), heading), self.camera
-        )
+        self.target: Target = named_target(name, heading, self.camera, label=f"{name}@{heading:g}")
 
     def rescore(self, observation: Observation) -> Observation:
         """The same view against the current target."""
