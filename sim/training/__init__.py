@@ -101,8 +101,8 @@ TRAINERS = (
         "pick-and-drops in the simulated reshape cell -> the DQN that picks the grasp cell (thesis §5.5.6)",
         _lazy("sim.training.train_reshape:train_reshape_dqn"),
         (
-            Param("demonstrations", "int", 200, "transitions the scripted expert demonstrates first", minimum=0),
-            Param("autonomous", "int", 300, "transitions of autonomous (epsilon-greedy) exploration", minimum=0),
+            Param("demonstrations", "int", 400, "transitions the scripted expert demonstrates first", minimum=0),
+            Param("autonomous", "int", 100, "transitions of autonomous (epsilon-greedy) exploration", minimum=0),
             Param("seed", "int", 0, "seed of the worlds and of training", minimum=0),
             Param("out", "str", "", "weights file (default: the shipped reshape_dqn.pt)"),
             Param("workers", "int", 2, "worlds run side by side, one process each", minimum=1),

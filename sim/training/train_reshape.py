@@ -5,9 +5,11 @@ As §5.5.6 says:
 - the shaped reward of eq. 5.3 (k = 10; k/2 for an overlap loss; 0 for a void grasp);
 - prioritised experience replay, stochastic rank-based (P(i) ∝ rank(i)^-α, α = 0.7, with
   importance weights, β = 0.5), batches of 132, Adam at 1e-4, γ = 0.5;
-- first demonstrations (the scripted expert picks, the agent only records: 200 transitions),
+- first demonstrations (the scripted expert picks, the agent only records: 400 transitions,
+  §5.5.6 has 200 of its 500; see :data:`DEMONSTRATIONS`),
   then autonomous exploration
-  (ε-greedy from 0.7 down to 0.1; q_Th raised by 0.1 every 50 transitions up to 0.8);
+  (ε-greedy from 0.7 down to 0.1; q_Th raised by 0.1 every 50 transitions up to 0.8: to 0.6
+  in the default 100);
 - 30 target shapes (:data:`skills.reshape_shapes.TARGET_SHAPES`), changed every 15
   transitions or whenever q reaches q_Th.
 Two departures: the demonstrated transitions also carry DQfD's large-margin loss (see
@@ -41,8 +43,14 @@ from tqdm import tqdm
 from skills.learning.reshape_dqn import WEIGHTS, ReshapeDQN, best_cell, save_dqn, valid_cells
 from skills.reshape_shapes import TARGET_SHAPES
 
-DEMONSTRATIONS = 200
-AUTONOMOUS = 300
+# The thesis' scale, 500 transitions, split 400 demonstrated + 100 autonomous rather than its
+# 200 + 300: with the targets placed on the grid (skills.reshape.named_target) the expert
+# reaches q > 0.9 in < 12 steps in 0.800 of the benchmark's scenarios, and a DQN trained on
+# more of its choices did better: 0.600 / 0.767 (< 12 / < 18) against 0.500 / 0.733 with
+# 200 + 300 (seed 0 both, benchmarks/reshape.py). With 100 autonomous transitions q_Th rises
+# from 0.5 to 0.6 only (Q_STEP every Q_EVERY).
+DEMONSTRATIONS = 400
+AUTONOMOUS = 100
 GAMMA = 0.5
 BATCH = 132
 LEARNING_RATE = 1e-4
@@ -53,7 +61,8 @@ Q_THRESHOLD = (0.5, 0.8)
 # transition started above q 0.5, so the DQN never saw the expert's choice where it then
 # failed: the DQN of 100 + 150 transitions so brought the rope to q 0.7-0.85 and then
 # picked cells that moved it a little each time (0.500 in < 12 steps); with 0.9 and
-# 200 + 300 transitions, 0.600 (benchmarks/reshape.py, 30 scenarios).
+# 200 + 300 transitions, 0.600 (benchmarks/reshape.py, 30 scenarios, targets centred on the
+# view as they were then).
 DEMO_Q_THRESHOLD = 0.9
 Q_STEP, Q_EVERY = 0.1, 50
 RETARGET_EVERY = 15
