@@ -205,15 +205,16 @@ PLACEMENT_SHIFT_PX = 4.0
 PLACEMENT_STEPS = 6
 
 
-def placement_tolerance(target: Target, shape: tuple[int, int], shift_px: float = PLACEMENT_SHIFT_PX) -> float:
-    """The mean q of the target's own path, drawn as the rope is seen, moved by 0 and
-    ±``shift_px`` in u and v: how much a rope lying a few pixels off the target keeps."""
-    width = 3  # the rope's width in the top camera's image (ROPE_WIDTH_M, ~3.1 px)
+def placement_tolerance(target: Target, camera: TableCamera, shift_px: float = PLACEMENT_SHIFT_PX) -> float:
+    """The mean q of the target's own path, drawn as the rope is seen (as wide as
+    :func:`target_from_points` draws it), moved by 0 and ±``shift_px`` in u and v: how much
+    a rope lying a few pixels off the target keeps."""
+    width = max(1, round(camera.width_px(ROPE_WIDTH_M)))
     dense = resample(target.path.points_px, 200)
     scores = []
     for du in (-shift_px, 0.0, shift_px):
         for dv in (-shift_px, 0.0, shift_px):
-            mask = np.zeros(shape, np.uint8)
+            mask = np.zeros(camera.shape, np.uint8)
             cv2.polylines(mask, [(dense + np.array([du, dv])).round().astype(np.int32)], False, 1, width)
             scores.append(overlap(state(spatial_grid(mask.astype(bool)), target.grid)))
     return float(np.mean(scores))
@@ -232,7 +233,7 @@ def named_target(name: str, heading_deg: float, camera: TableCamera, label: str 
             dv = cell_h * (j / PLACEMENT_STEPS - 0.5)
             centre = camera.to_table(np.array([[w / 2 + du, h / 2 + dv]]))[0]
             candidate = target_from_points(label or name, shape_points(name, tuple(centre), heading_deg), camera)
-            score = placement_tolerance(candidate, camera.shape)
+            score = placement_tolerance(candidate, camera)
             if best is None or score > best[0]:
                 best = (score, candidate)
     assert best is not None

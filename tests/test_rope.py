@@ -331,7 +331,7 @@ def test_a_named_target_lies_on_the_grid_where_a_rope_a_few_pixels_off_it_still_
     assert centred.grid.sum(axis=1).tolist().count(0) == 8  # two rows marked
     placed = named_target("straight", 90.0, camera)
     assert placed.grid.sum(axis=1).tolist().count(0) == 9  # one row
-    assert placement_tolerance(centred, camera.shape) < 0.75 < 0.9 < placement_tolerance(placed, camera.shape)
+    assert placement_tolerance(centred, camera) < 0.75 < 0.9 < placement_tolerance(placed, camera)
     # Near the view's centre still (within half a cell), and the skill's target is the same.
     offset = placed.path.points_px.mean(axis=0) - centred.path.points_px.mean(axis=0)
     assert (np.abs(offset) <= [15.0, 18.0]).all()
