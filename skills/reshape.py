@@ -145,13 +145,19 @@ class Target:
     points_m: np.ndarray | None = None
 
 
-def target_from_points(name: str, xy_m: np.ndarray, camera: TableCamera) -> Target:
-    """A target from table points along the rope: drawn as the rope would lie there."""
-    pixels = camera.to_pixels(resample(np.asarray(xy_m, dtype=float), 200))
+def drawn_grid(pixels: np.ndarray, camera: TableCamera) -> np.ndarray:
+    """M_g of a rope lying along the polyline ``pixels`` (u, v), drawn as the top camera
+    sees the rope (ROPE_WIDTH_M wide)."""
     mask = np.zeros(camera.shape, np.uint8)
     width = max(1, round(camera.width_px(ROPE_WIDTH_M)))
     cv2.polylines(mask, [pixels.round().astype(np.int32)], False, 1, width)
-    return Target(name, spatial_grid(mask.astype(bool)), RopePath(resample(pixels, KEY_POINTS)), np.asarray(xy_m))
+    return spatial_grid(mask.astype(bool))
+
+
+def target_from_points(name: str, xy_m: np.ndarray, camera: TableCamera) -> Target:
+    """A target from table points along the rope: drawn as the rope would lie there."""
+    pixels = camera.to_pixels(resample(np.asarray(xy_m, dtype=float), 200))
+    return Target(name, drawn_grid(pixels, camera), RopePath(resample(pixels, KEY_POINTS)), np.asarray(xy_m))
 
 
 def check_target(target: str) -> None:
@@ -210,18 +216,12 @@ PLACEMENT_STEPS = 6
 
 
 def placement_tolerance(target: Target, camera: TableCamera, shift_px: float = PLACEMENT_SHIFT_PX) -> float:
-    """The mean q of the target's own path, drawn as the rope is seen (as wide as
-    :func:`target_from_points` draws it), moved by 0 and ±``shift_px`` in u and v: how much
-    a rope lying a few pixels off the target keeps."""
-    width = max(1, round(camera.width_px(ROPE_WIDTH_M)))
+    """The mean q of the target's own path, drawn as the rope is seen (:func:`drawn_grid`),
+    moved by 0 and ±``shift_px`` in u and v: how much a rope lying a few pixels off the
+    target keeps."""
     dense = resample(target.path.points_px, 200)
-    scores = []
-    for du in (-shift_px, 0.0, shift_px):
-        for dv in (-shift_px, 0.0, shift_px):
-            mask = np.zeros(camera.shape, np.uint8)
-            cv2.polylines(mask, [(dense + np.array([du, dv])).round().astype(np.int32)], False, 1, width)
-            scores.append(overlap(state(spatial_grid(mask.astype(bool)), target.grid)))
-    return float(np.mean(scores))
+    shifts = [np.array([du, dv]) for du in (-shift_px, 0.0, shift_px) for dv in (-shift_px, 0.0, shift_px)]
+    return float(np.mean([overlap(state(drawn_grid(dense + shift, camera), target.grid)) for shift in shifts]))
 
 
 def named_target(name: str, heading_deg: float, camera: TableCamera, label: str | None = None) -> Target:
@@ -229,19 +229,15 @@ def named_target(name: str, heading_deg: float, camera: TableCamera, label: str 
     lying a few pixels off it keeps the most of q (PLACEMENT_*: within half a cell of the
     centre either way)."""
     h, w = camera.shape
-    cell_w, cell_h = w / GRID_COLS, h / GRID_ROWS
-    best: tuple[float, Target] | None = None
-    for i in range(PLACEMENT_STEPS):
-        for j in range(PLACEMENT_STEPS):
-            du = cell_w * (i / PLACEMENT_STEPS - 0.5)
-            dv = cell_h * (j / PLACEMENT_STEPS - 0.5)
-            centre = camera.to_table(np.array([[w / 2 + du, h / 2 + dv]]))[0]
-            candidate = target_from_points(label or name, shape_points(name, tuple(centre), heading_deg), camera)
-            score = placement_tolerance(candidate, camera)
-            if best is None or score > best[0]:
-                best = (score, candidate)
-    assert best is not None
-    return best[1]
+    steps = (np.arange(PLACEMENT_STEPS) / PLACEMENT_STEPS - 0.5).tolist()
+    centres_px = [(w / 2 + w / GRID_COLS * i, h / 2 + h / GRID_ROWS * j) for i in steps for j in steps]
+    candidates = (
+        target_from_points(
+            label or name, shape_points(name, tuple(camera.to_table(np.array([c]))[0]), heading_deg), camera
+        )
+        for c in centres_px
+    )
+    return max(candidates, key=lambda target: placement_tolerance(target, camera))  # the first best
 
 
 # -- deciding ------------------------------------------------------------------------------
