@@ -56,15 +56,16 @@ GRASP_Z_M = 0.010  # TCP over the table when grasping: the pads' lower edge 2 mm
 DROP_Z_M = 0.012
 LIFT_M = 0.05  # z' of §5.3, for a carry at least this long
 LOW_LIFT_M = 0.02  # the least lift: a shorter carry lifts as high as it is long
-# The descent to drop. A simulator corner: at 5 cm/s, a stretch of rope hanging straight
-# below the fingers, pushed end-on into the table, went through it and the rope flew off
-# (world 7000022, hook@60, cell (3, 11): a link 4 mm under the table, then 15 m/s); at 2 and
-# 1 cm/s it folds onto the table as a real rope does at any speed. tests/test_rope.py.
-# Not enough since the targets lie on the grid (ff2da7e): the same grasp drops elsewhere,
-# and at 2 cm/s a link sank 2 mm under the table with the TCP 29 mm over it and the rope
-# flew off (the DQN's loss in benchmark world 7000022); at 1 and 1.5 cm/s it stayed. Left at
-# 2 cm/s for now: any change changes every episode, the DQN's training and its figures.
-DROP_SPEED_M_S = 0.02
+# The descent to drop. A simulator corner: a stretch of rope hanging straight below the
+# fingers, pushed end-on into the table, does not buckle in Bullet as a real rope does at
+# any speed: too fast, it goes through the table and the rope flies off. At 5 cm/s world
+# 7000022 (hook@60, cell (3, 11)) sank a link 4 mm under the table, then 15 m/s; with the
+# targets placed on the grid (ff2da7e) the same grasp drops elsewhere and at 2 cm/s a link
+# sank 2 mm with the TCP 29 mm over the table (the DQN's lost rope in benchmark world
+# 7000022); at 1 and 1.5 cm/s it stayed. 1 cm/s: tests/test_rope.py holds that world to it.
+# It costs the expert robot time, not successes: a median episode of 92.7 s against 63.3 s
+# at 2 cm/s, 0.800 < 12 steps both (benchmarks/reshape.py at 7321677).
+DROP_SPEED_M_S = 0.01
 TABLE_MARGIN_M = 0.0005  # how near the table the fingers' planned paths may come
 ROPE_WIDTH_M = 0.005
 KEY_POINTS = 32
@@ -219,7 +220,10 @@ def placement_tolerance(target: Target, camera: TableCamera, shift_px: float = P
     """The mean q of the target's own path, drawn as the rope is seen (:func:`drawn_grid`),
     moved by 0 and ±``shift_px`` in u and v: how much a rope lying a few pixels off the
     target keeps."""
-    dense = resample(target.path.points_px, 200)
+    if target.points_m is not None:  # the rope as target_from_points drew its grid
+        dense = camera.to_pixels(resample(np.asarray(target.points_m, dtype=float), 200))
+    else:
+        dense = resample(target.path.points_px, 200)
     shifts = [np.array([du, dv]) for du in (-shift_px, 0.0, shift_px) for dv in (-shift_px, 0.0, shift_px)]
     return float(np.mean([overlap(state(drawn_grid(dense + shift, camera), target.grid)) for shift in shifts]))
 
