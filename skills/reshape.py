@@ -155,9 +155,14 @@ def drawn_grid(pixels: np.ndarray, camera: TableCamera) -> np.ndarray:
     return spatial_grid(mask.astype(bool))
 
 
+def _rope_pixels(xy_m: np.ndarray, camera: TableCamera) -> np.ndarray:
+    """(200, 2) pixels along the rope through table points ``xy_m``: the polyline drawn."""
+    return camera.to_pixels(resample(np.asarray(xy_m, dtype=float), 200))
+
+
 def target_from_points(name: str, xy_m: np.ndarray, camera: TableCamera) -> Target:
     """A target from table points along the rope: drawn as the rope would lie there."""
-    pixels = camera.to_pixels(resample(np.asarray(xy_m, dtype=float), 200))
+    pixels = _rope_pixels(xy_m, camera)
     return Target(name, drawn_grid(pixels, camera), RopePath(resample(pixels, KEY_POINTS)), np.asarray(xy_m))
 
 
@@ -221,7 +226,7 @@ def placement_tolerance(target: Target, camera: TableCamera, shift_px: float = P
     moved by 0 and ±``shift_px`` in u and v: how much a rope lying a few pixels off the
     target keeps."""
     if target.points_m is not None:  # the rope as target_from_points drew its grid
-        dense = camera.to_pixels(resample(np.asarray(target.points_m, dtype=float), 200))
+        dense = _rope_pixels(target.points_m, camera)
     else:
         dense = resample(target.path.points_px, 200)
     shifts = [np.array([du, dv]) for du in (-shift_px, 0.0, shift_px) for dv in (-shift_px, 0.0, shift_px)]

@@ -47,7 +47,8 @@ from skills.reshape_shapes import TARGET_SHAPES
 # 200 + 300: with the targets placed on the grid (skills.reshape.named_target) the expert
 # reaches q > 0.9 in < 12 steps in 0.800 of the benchmark's scenarios, and a DQN trained on
 # more of its choices did better: 0.600 / 0.767 (< 12 / < 18) against 0.500 / 0.733 with
-# 200 + 300 (seed 0 both, benchmarks/reshape.py). With 100 autonomous transitions q_Th rises
+# 200 + 300 (seed 0 both, benchmarks/reshape.py at f5887e1, the drop at 2 cm/s; not yet
+# remeasured at 1 cm/s). With 100 autonomous transitions q_Th rises
 # from 0.5 to 0.6 only (Q_STEP every Q_EVERY).
 DEMONSTRATIONS = 400
 AUTONOMOUS = 100
