@@ -31,6 +31,7 @@ import multiprocessing
 import statistics
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
@@ -46,6 +47,19 @@ def scenario(i: int) -> tuple[int, tuple[str, float]]:
     from skills.reshape_shapes import TARGET_SHAPES
 
     return SEED_BASE + i, TARGET_SHAPES[i % len(TARGET_SHAPES)]
+
+
+THROWN_M = 1.0  # a lost rope farther than this from the view's centre was thrown by the physics
+
+
+def rope_far_m(env: Any) -> float:
+    """How far the rope's farthest node lies from the top camera's view centre, from the
+    simulator's state (for judging a lost rope only: the view is 0.76 × 0.57 m, so a rope
+    metres away was not dropped off the table but thrown by Bullet's contact solver, as in
+    world 7000019, where a strand squeezed out of the fingers flew 150 m)."""
+    centre = env.camera.T_world_cam[:3, 3] * np.array([1.0, 1.0, 0.0])  # it looks straight down
+    rope = env.driver.backend.scene.rope.centreline()
+    return round(float(np.linalg.norm(rope - centre, axis=1).max()), 3)
 
 
 def episode(job: tuple[int, str]) -> dict:
@@ -66,6 +80,7 @@ def episode(job: tuple[int, str]) -> dict:
     true_overlaps: list[float | None] = []  # the same frames' q of the rope's true pixels
     unmoved, slipped = 0, 0  # drops the masks before and after call void, or a slip
     failure = None
+    thrown_m = None  # a lost rope: how far from the view's centre it ended (judging only)
     try:
         observation = env.observe()
         overlaps.append(observation.q)
@@ -87,6 +102,7 @@ def episode(job: tuple[int, str]) -> dict:
             voids += int(void)
             if after is None:  # the rope left the view, or the arm could not even park
                 failure, lost = env.stopped, True
+                thrown_m = rope_far_m(env)
                 break
             if not void:  # the skill's check of a drop, on the same masks and action
                 reason = drop_failure(observation.view.mask, after.view.mask, env.last_action)
@@ -112,9 +128,19 @@ def episode(job: tuple[int, str]) -> dict:
         "mask_unmoved": unmoved,
         "mask_slipped": slipped,
         "lost": lost,
+        "rope_far_m": thrown_m,
         "failure": failure,
         "robot_s": round(env.driver.time_s, 1),
     }
+
+
+def _lost(row: dict) -> str:
+    if not row["lost"]:
+        return ""
+    far = row.get("rope_far_m")
+    if far is not None and far > THROWN_M:
+        return f" (rope lost: thrown {far:.0f} m by the physics)"
+    return " (rope lost)"
 
 
 def mask_iou(renders: int) -> tuple[float, float]:
@@ -220,7 +246,7 @@ def main() -> None:
     for r in rows:
         if r["steps_to_goal"] is None:
             print(f"  not reached: scenario {r['scenario']} ({r['target']}, seed {r['seed']}) {r['policy']}: "
-                  f"q {r['overlaps'][0]} -> {r['overlaps'][-1]}{' (rope lost)' if r['lost'] else ''}")  # fmt: skip
+                  f"q {r['overlaps'][0]} -> {r['overlaps'][-1]}{_lost(r)}")  # fmt: skip
     errors = [
         abs(seen - true)
         for r in rows

@@ -44,12 +44,12 @@ from skills.learning.reshape_dqn import WEIGHTS, ReshapeDQN, best_cell, save_dqn
 from skills.reshape_shapes import TARGET_SHAPES
 
 # The thesis' scale, 500 transitions, split 400 demonstrated + 100 autonomous rather than its
-# 200 + 300: with the targets placed on the grid (skills.reshape.named_target) the expert
-# reaches q > 0.9 in < 12 steps in 0.800 of the benchmark's scenarios, and a DQN trained on
-# more of its choices did better: 0.600 / 0.767 (< 12 / < 18) against 0.500 / 0.733 with
-# 200 + 300 (seed 0 both, benchmarks/reshape.py at f5887e1, the drop at 2 cm/s; not yet
-# remeasured at 1 cm/s). With 100 autonomous transitions q_Th rises
-# from 0.5 to 0.6 only (Q_STEP every Q_EVERY).
+# 200 + 300: with the targets placed on the grid (skills.reshape.named_target) a DQN trained
+# on more of the expert's choices did better: 0.600 / 0.767 (< 12 / < 18) against 0.500 /
+# 0.733 with 200 + 300 (seed 0 both, benchmarks/reshape.py at f5887e1, the drop at 2 cm/s,
+# the expert 0.800 / 0.867). With the drop at 1 cm/s (c0c6725) the expert reaches 0.900 /
+# 0.967 and this DQN 0.600 / 0.800; 200 + 300 was not retrained at 1 cm/s. With 100
+# autonomous transitions q_Th rises from 0.5 to 0.6 only (Q_STEP every Q_EVERY).
 DEMONSTRATIONS = 400
 AUTONOMOUS = 100
 GAMMA = 0.5
