@@ -10,7 +10,9 @@ pick-and-drops (the 18th would not count for "< 18"); random grasps up to 11, fo
 (each of their steps costs as much as a policy's, and they rarely finish). Each drop is
 also judged as the skill judges it, from the masks before and after (``mask_unmoved``:
 the mask did not change where it should; ``mask_slipped``: the rope left the grasp point
-but did not arrive), beside the grasps the gripper's width called void.
+but did not arrive), beside the grasps the gripper's width called void. A lost rope's row
+says how far from the view's centre it ended (``rope_far_m``, from the simulator's state):
+metres away, the physics threw it, and the report says so.
 
     python benchmarks/reshape.py [--scenarios 30] [--workers 2] [--policies dqn,expert,random]
 
