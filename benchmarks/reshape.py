@@ -59,7 +59,8 @@ def rope_far_m(env: Any) -> float:
     simulator's state (for judging a lost rope only: the view is 0.76 × 0.57 m, so a rope
     metres away was not dropped off the table but thrown by Bullet's contact solver, as in
     world 7000019, where a strand squeezed out of the fingers flew 150 m)."""
-    centre = env.camera.T_world_cam[:3, 3] * np.array([1.0, 1.0, 0.0])  # it looks straight down
+    h, w = env.camera.shape
+    centre = np.append(env.camera.to_table(np.array([w / 2, h / 2]))[0], 0.0)
     rope = env.driver.backend.scene.rope.centreline()
     return round(float(np.linalg.norm(rope - centre, axis=1).max()), 3)
 
