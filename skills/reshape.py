@@ -65,7 +65,8 @@ LOW_LIFT_M = 0.02  # the least lift: a shorter carry lifts as high as it is long
 # 7000022); at 1 and 1.5 cm/s it stayed. 1 cm/s: tests/test_rope.py holds that world to it.
 # It costs robot time: the expert's median episode took 92.7 s against 63.3 s at 2 cm/s, 0.800
 # < 12 steps both (benchmarks/reshape.py at 7321677, targets centred); with the targets on
-# the grid, 84.0 s and 0.900 at 1 cm/s (c0c6725) against 0.800 at 2 cm/s (ff2da7e).
+# the grid, 84.0 s and 0.900 at 1 cm/s (c0c6725) against 0.800 at 2 cm/s (ff2da7e, where 7
+# of the 30 targets were also placed otherwise).
 DROP_SPEED_M_S = 0.01
 TABLE_MARGIN_M = 0.0005  # how near the table the fingers' planned paths may come
 ROPE_WIDTH_M = 0.005
