@@ -363,15 +363,45 @@ def untangle_action(
     return Action(cell_of(tip, view.mask.shape), k, k, tip, along, release, out)
 
 
+def grasp_key_point(cell: tuple[int, int], points: np.ndarray, shape: tuple[int, int]) -> int:
+    """The key point a grasp in ``cell`` takes: of those inside the cell, the nearest its
+    centre (of all, if none lies inside)."""
+    inside = [k for k, pt in enumerate(points) if cell_of(pt, shape) == cell]
+    centre = cell_centre(cell, shape)
+    pool = inside or range(len(points))
+    return min(pool, key=lambda i: float(np.linalg.norm(points[i] - centre)))
+
+
+CARRY_CLIP_CELLS = 8.0  # farther carries read as this far: past half the view, all one to the DQN
+
+
+def carry_grid(view: RopeView, target: Target) -> np.ndarray:
+    """(10, 16) per cell of the rope (M_g's), how far the path projection would carry the key point
+    a grasp there takes (its place on the matched target path, s = ⌊k·m/n + ½⌋), in cell
+    widths, clipped at CARRY_CLIP_CELLS; 0 elsewhere. The DQN's second input channel (a
+    departure from §5.5.5, whose input is s alone: s does not say which end is which, and
+    which key point goes where follows from the order along the path, beyond what five
+    3 × 3 convolutions see; benchmarks/reshape.py and the README have the figures)."""
+    shape = view.mask.shape
+    points = view.path.points_px
+    goal = target.path.matched_to(view.path).points_px
+    n, m = len(points), len(goal)
+    width_px = shape[1] / GRID_COLS
+    carry = np.zeros(view.grid.shape, np.float32)
+    for i, j in np.argwhere(view.grid > 0):
+        cell = (int(i), int(j))
+        k = grasp_key_point(cell, points, shape)
+        distance = float(np.linalg.norm(points[k] - goal[release_index(k, n, m)])) / width_px
+        carry[cell] = min(distance, CARRY_CLIP_CELLS)
+    return carry
+
+
 def plan_action(cell: tuple[int, int], view: RopeView, target: Target) -> Action:
     """The grasp key point in ``cell``, the gripper's direction there (a line fitted to the
     rope's pixels in the cell, pointing along the path), its release point and direction."""
     shape = view.mask.shape
     points = view.path.points_px
-    inside = [k for k, pt in enumerate(points) if cell_of(pt, shape) == cell]
-    centre = cell_centre(cell, shape)
-    pool = inside or range(len(points))
-    k = min(pool, key=lambda i: float(np.linalg.norm(points[i] - centre)))
+    k = grasp_key_point(cell, points, shape)
     r_edges, c_edges = cell_edges(shape, *view.grid.shape)  # the cell's window, as M_g cuts it
     r0, r1 = r_edges[cell[0]], r_edges[cell[0] + 1]
     c0, c1 = c_edges[cell[1]], c_edges[cell[1] + 1]
@@ -745,7 +775,7 @@ class ReshapeRope(MotionSkill):
                             f"({sorted(progress.refused)})"
                         )
                     if policy == "dqn":
-                        cell = best_cell(dqn, pickable)
+                        cell = best_cell(dqn, pickable, carry_grid(view, progress.target))
                     elif policy == "expert":
                         cell = expert_cell(pickable, view, progress.target, view.mask.shape)
                     else:

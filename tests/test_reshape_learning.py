@@ -32,6 +32,19 @@ def _state() -> np.ndarray:
     return s
 
 
+def _carry(s: np.ndarray) -> np.ndarray:
+    """A carry grid for _state(): the rope-only cells far from their places, the rest near."""
+    carry = np.zeros(s.shape, np.float32)
+    carry[s == 2] = 3.0
+    carry[s == 3] = 0.5
+    return carry
+
+
+def _transition(cell: tuple[int, int], r: float, after: np.ndarray | None, demo: bool = False) -> Transition:
+    s = _state()
+    return Transition(s, _carry(s), cell, r, after, None if after is None else _carry(after), demo)
+
+
 def test_the_reward_follows_eq_5_3() -> None:
     k = K_REWARD
     assert reward(0.5, 0.75, void=False) == pytest.approx(k * (1 + 0.25 / 0.5))
@@ -47,40 +60,42 @@ def test_the_dqn_maps_a_grid_to_a_grid_and_picks_only_where_the_rope_is() -> Non
     model = ReshapeDQN().eval()
     convolutions = [m for m in model.modules() if isinstance(m, torch.nn.Conv2d)]
     assert len(convolutions) == 5 and sum(isinstance(m, torch.nn.BatchNorm2d) for m in model.modules()) == 4
-    s = _state()
-    assert q_values(model, s).shape == (10, 16)
+    s, carry = _state(), _carry(_state())
+    assert q_values(model, s, carry).shape == (10, 16)
     assert (valid_cells(s) == (s >= 2)).all()
-    i, j = best_cell(model, s)
+    i, j = best_cell(model, s, carry)
     assert s[i, j] >= 2
-    q = np.where(s >= 2, q_values(model, s), -np.inf)
+    q = np.where(s >= 2, q_values(model, s, carry), -np.inf)
     assert q[i, j] == q.max()
+    assert not np.allclose(q_values(model, s, carry), q_values(model, s, np.zeros_like(carry)))  # it reads the carry
 
 
 def test_a_transition_and_its_mirror_images_keep_the_cell_on_the_same_rope() -> None:
     s = _state()
     after = s.copy()
     after[2, 3] = 0
-    images = mirrored(Transition(s, (2, 4), 7.0, after))
+    images = mirrored(_transition((2, 4), 7.0, after))
     assert len(images) == 4
     for t in images:
-        assert t.s[t.cell] == s[2, 4] and t.r == 7.0
+        assert t.s[t.cell] == s[2, 4] and t.r == 7.0 and t.carry[t.cell] == _carry(s)[2, 4]
         assert t.s_next is not None and t.s_next.sum() == after.sum()
     flipped = images[3]  # rows and columns both
     assert flipped.cell == (7, 11) and (flipped.s == s[::-1, ::-1]).all()
-    assert mirrored(Transition(s, (2, 4), 1.0, None))[1].s_next is None
-    assert all(t.demo for t in mirrored(Transition(s, (2, 4), 1.0, None, demo=True)))
+    assert (flipped.carry == _carry(s)[::-1, ::-1]).all() and (flipped.carry_next == _carry(after)[::-1, ::-1]).all()
+    assert mirrored(_transition((2, 4), 1.0, None))[1].s_next is None
+    assert all(t.demo for t in mirrored(_transition((2, 4), 1.0, None, demo=True)))
 
 
 def test_rank_replay_draws_the_largest_errors_most_and_weights_them_least() -> None:
     replay = RankReplay(np.random.default_rng(0))
     for n in range(20):
-        replay.add(Transition(_state(), (2, 4), float(n), None))
+        replay.add(_transition((2, 4), float(n), None))
     replay.update(list(range(20)), np.arange(20, dtype=float))  # transition 19 has the largest error
     index, weights = replay.sample(4000)
     counts = np.bincount(index, minlength=20)
     assert counts[19] > counts[10] > counts[0]
     assert weights.max() == 1.0 and weights[np.asarray(index) == 19].max() < weights[np.asarray(index) == 0].min()
-    replay.add(Transition(_state(), (2, 5), 0.0, None))
+    replay.add(_transition((2, 5), 0.0, None))
     assert replay.errors[-1] == max(replay.errors[:-1])  # a new one is seen soon
 
 
@@ -88,12 +103,12 @@ def test_the_target_is_r_plus_gamma_q_of_the_target_net_at_the_online_net_s_choi
     torch.manual_seed(0)
     model, target_net = ReshapeDQN().eval(), ReshapeDQN().eval()
     s = _state()
-    ended = Transition(s, (2, 4), 10.0, None)
-    going = Transition(s, (2, 4), 5.0, s)
+    ended = _transition((2, 4), 10.0, None)
+    going = _transition((2, 4), 5.0, s)
     y = _targets(model, target_net, [ended, going])
     assert y[0].item() == pytest.approx(10.0)  # an ended episode: y = r
-    a = best_cell(model, s)  # chosen by the online net over valid cells ...
-    expected = 5.0 + GAMMA * q_values(target_net, s)[a]  # ... valued by the target net
+    a = best_cell(model, s, _carry(s))  # chosen by the online net over valid cells ...
+    expected = 5.0 + GAMMA * q_values(target_net, s, _carry(s))[a]  # ... valued by the target net
     assert y[1].item() == pytest.approx(expected, rel=1e-5)
 
 
@@ -111,8 +126,11 @@ def test_the_margin_loss_is_zero_only_when_the_expert_s_cell_leads_every_valid_c
     assert margin_loss(q, expert, valid).item() == pytest.approx(2.0 + MARGIN + 1.0)
 
 
-def test_a_demonstrated_cell_becomes_the_dqn_s_choice_and_an_explored_one_does_not() -> None:
+def test_a_demonstrated_cell_becomes_the_dqn_s_choice_and_an_explored_one_only_by_its_value() -> None:
+    # A step that lost q (reward k/2): demonstrated, its cell leads by the margin; explored
+    # beside a step that gained (2k), the gain leads — the TD loss alone follows the reward.
     s = _state()
+    lost, gained = (2, 10), (2, 4)
     chosen = {}
     for demo in (True, False):
         torch.manual_seed(0)
@@ -120,14 +138,17 @@ def test_a_demonstrated_cell_becomes_the_dqn_s_choice_and_an_explored_one_does_n
         target_net.load_state_dict(model.state_dict())
         optimiser = torch.optim.Adam(model.parameters(), lr=1e-3)
         replay = RankReplay(np.random.default_rng(0))
-        start = best_cell(model, s)
-        cell = (2, 10) if start != (2, 10) else (2, 3)
-        replay.add(Transition(s, cell, K_REWARD / 2, None, demo=demo))  # a loss's reward: no greed for it
+        replay.add(_transition(lost, K_REWARD / 2, None, demo=demo))
+        if not demo:
+            replay.add(_transition(gained, 2 * K_REWARD, None))
         for _ in range(150):
             learn(model, target_net, optimiser, replay)
-        chosen[demo] = (cell, best_cell(model, s))
-    assert chosen[True][1] == chosen[True][0]
-    assert chosen[False][1] != chosen[False][0]  # Q(s, cell) → 5 alone does not lift it above the rest
+        chosen[demo] = best_cell(model, s, _carry(s))
+        q = np.where(s >= 2, q_values(model, s, _carry(s)), -np.inf)
+        runner_up = np.sort(q.ravel())[-2]
+        assert q.max() - runner_up > 1.0  # a clear lead, not a tie broken by chance
+    assert chosen[True] == lost
+    assert chosen[False] == gained
 
 
 @pytest.mark.slow  # ~2 min: two short trainings in the real reshape cell
@@ -155,7 +176,7 @@ def test_a_world_whose_arm_cannot_park_to_look_ends_the_step_as_lost_with_the_re
         raise SkillFailure("collision on the way to park: 12.0 N")
 
     env.observe = observe
-    empty = Observation(np.zeros((10, 16)), 0.0, None)  # a void cell: nothing is picked
+    empty = Observation(np.zeros((10, 16)), 0.0, None, np.zeros((10, 16)))  # a void cell: nothing is picked
     after, r, void = env.step(empty, (0, 0))
     assert after is None and r == 0.0 and void
     assert env.stopped == "collision on the way to park: 12.0 N" and env.steps == 1

@@ -378,6 +378,24 @@ def test_the_action_grasps_on_the_path_and_drops_on_its_projection() -> None:
     assert abs(grasp[:2, 0] @ along / np.linalg.norm(along)) > 0.99  # the fingers close across the rope
 
 
+def test_the_carry_grid_says_how_far_each_rope_cell_s_grasp_would_be_carried() -> None:
+    from skills.reshape import CARRY_CLIP_CELLS, carry_grid, observe, plan_action
+
+    current = observe(_drawn([(60, 300), (420, 300)]))  # along the bottom ...
+    target = _line_target([(60, 240), (420, 240)])  # ... and its target 60 px (2 cells) above
+    carry = carry_grid(current, target)
+    cells = np.argwhere(current.grid > 0)
+    assert (carry[current.grid == 0] == 0).all() and len(cells) > 5
+    width_px = 480 / 16
+    for i, j in cells:  # each rope cell: the distance its own grasp would travel
+        action = plan_action((int(i), int(j)), current, target)
+        expected = np.linalg.norm(action.grasp_px - target.path.matched_to(current.path).points_px[action.release])
+        assert carry[i, j] == pytest.approx(min(expected / width_px, CARRY_CLIP_CELLS), rel=1e-5)
+    assert np.median(carry[current.grid > 0]) == pytest.approx(60 / width_px, abs=0.3)
+    far = _line_target([(60, 20), (420, 20)])  # 280 px off: beyond the clip
+    assert carry_grid(current, far).max() == CARRY_CLIP_CELLS
+
+
 def test_a_crossed_rope_shows_a_loop_and_the_untangling_pulls_an_end_out_of_it() -> None:
     from skills.reshape import observe, untangle_action
 

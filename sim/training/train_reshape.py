@@ -40,7 +40,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from skills.learning.reshape_dqn import WEIGHTS, ReshapeDQN, best_cell, save_dqn, valid_cells
+from skills.learning.reshape_dqn import WEIGHTS, ReshapeDQN, best_cell, dqn_input, save_dqn, valid_cells
 from skills.reshape_shapes import TARGET_SHAPES
 
 # The thesis' scale, 500 transitions, split 400 demonstrated + 100 autonomous rather than its
@@ -86,9 +86,11 @@ TARGET_SYNC = 100
 @dataclass
 class Transition:
     s: np.ndarray
+    carry: np.ndarray  # s's carry grid (skills.reshape.carry_grid), the DQN's second input
     cell: tuple[int, int]
     r: float
     s_next: np.ndarray | None  # None: the episode ended (q reached q_Th, or the rope was lost)
+    carry_next: np.ndarray | None
     demo: bool = False  # the expert chose the cell
 
 
@@ -106,7 +108,7 @@ def mirrored(t: Transition) -> list[Transition]:
 
             i, j = t.cell
             cell = (rows - 1 - i if flip_rows else i, cols - 1 - j if flip_cols else j)
-            out.append(Transition(f(t.s), cell, t.r, f(t.s_next), t.demo))  # type: ignore[arg-type]
+            out.append(Transition(f(t.s), f(t.carry), cell, t.r, f(t.s_next), f(t.carry_next), t.demo))  # type: ignore[arg-type]
     return out
 
 
@@ -139,15 +141,15 @@ class RankReplay:
 
 def _targets(model: ReshapeDQN, target_net: ReshapeDQN, batch: list[Transition]) -> torch.Tensor:
     y = torch.tensor([t.r for t in batch], dtype=torch.float32)
-    nexts = [(n, t.s_next) for n, t in enumerate(batch) if t.s_next is not None]
+    nexts = [(n, t.s_next, t.carry_next) for n, t in enumerate(batch) if t.s_next is not None]
     if nexts:
-        states = torch.from_numpy(np.array([s for _, s in nexts], dtype=np.float32))[:, None]
-        valid = torch.from_numpy(np.array([valid_cells(s) for _, s in nexts]))
+        states = torch.from_numpy(np.array([dqn_input(s, carry) for _, s, carry in nexts]))
+        valid = torch.from_numpy(np.array([valid_cells(s) for _, s, _ in nexts]))
         with torch.no_grad():
             chosen = model(states).masked_fill(~valid, -1e9).flatten(1).argmax(dim=1)
             value = target_net(states).flatten(1).gather(1, chosen[:, None])[:, 0]
             value = torch.where(valid.flatten(1).any(dim=1), value, torch.zeros_like(value))
-        for (n, _), v in zip(nexts, value, strict=True):
+        for (n, _, _), v in zip(nexts, value, strict=True):
             y[n] += GAMMA * v
     return y
 
@@ -165,7 +167,7 @@ def margin_loss(q_all: torch.Tensor, cells: torch.Tensor, valid: torch.Tensor) -
 def learn(model: ReshapeDQN, target_net: ReshapeDQN, optimiser: Any, replay: RankReplay) -> float:
     index, weights = replay.sample(min(BATCH, len(replay.items)))
     batch = [replay.items[i] for i in index]
-    states = torch.from_numpy(np.array([t.s for t in batch], dtype=np.float32))[:, None]
+    states = torch.from_numpy(np.array([dqn_input(t.s, t.carry) for t in batch]))
     cells = torch.tensor([t.cell[0] * t.s.shape[1] + t.cell[1] for t in batch])
     y = _targets(model, target_net, batch)
     model.train()
@@ -222,14 +224,18 @@ def _worker(connection: Any, seeds: list[int]) -> None:
             else:
                 env.set_target(target)
                 observation = env.rescore(observation)
-            connection.send((observation.s, observation.q, observation.view.loops, env.choosable(observation.s)))
+            connection.send(
+                (observation.s, observation.q, observation.view.loops, env.choosable(observation.s), observation.carry)
+            )
         elif command == "act":  # argument: a cell, or None for the expert's choice
             choosable = env.choosable(observation.s)
             cell = argument or expert_cell(choosable, observation.view, env.target, observation.view.mask.shape)
             after, r, void = env.step(observation, cell)  # None: a lost rope or a lost world
             if after is not None:
                 observation = after
-            answer = None if after is None else (after.s, after.q, after.view.loops, env.choosable(after.s))
+            answer = (
+                None if after is None else (after.s, after.q, after.view.loops, env.choosable(after.s), after.carry)
+            )
             connection.send((cell, r, void, answer))
 
 
@@ -294,7 +300,7 @@ def train_reshape_dqn(
     rewards: list[float] = []
     reached = 0
     voids = 0
-    # Per world: its state, its overlap, its target's transitions so far.
+    # Per world: (s, q, loops, s with refused cells empty, carry), its target's transitions so far.
     current: list[Any] = [None] * workers
     since_target = [0] * workers
     bar = tqdm(total=total, desc="reshape transitions", disable=not progress)
@@ -323,14 +329,15 @@ def train_reshape_dqn(
                 elif rng.random() < epsilon:
                     choice = random_cell(s, rng)
                 else:
-                    choice = best_cell(model, s)
+                    choice = best_cell(model, s, current[w][4])
                 worlds.ask(w, "act", choice)
                 asked.append(w)
             for w in asked:
                 cell, r, void, after = worlds.answer(w)
-                s = current[w][0]
+                s, carry = current[w][0], current[w][4]
                 ended = after is None or after[1] >= q_threshold
-                for t in mirrored(Transition(s, cell, r, None if ended else after[0], demo)):
+                s_next, carry_next = (None, None) if ended else (after[0], after[4])
+                for t in mirrored(Transition(s, carry, cell, r, s_next, carry_next, demo)):
                     replay.add(t)
                 rewards.append(r)
                 voids += int(void)

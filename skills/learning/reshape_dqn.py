@@ -1,7 +1,16 @@
 """The reshaping agent's DQN (thesis §5.5.5, Fig. 5.6): five convolutional layers with
 spatial batch normalisation and ReLU between them; input and output of the grid's size
-(10 × 16). The input is the state s_t = 2·M_g + M_g* (eq. 5.1) scaled to [0, 1]; the output
-φ_Q(s_t) holds the Q-value of grasping in each cell."""
+(10 × 16). The input holds the state s_t = 2·M_g + M_g* (eq. 5.1) scaled to [0, 1] and, a
+departure from §5.5.5, a second channel: per rope cell, how far the path projection would
+carry the rope grasped there (:func:`skills.reshape.carry_grid`, in cell widths, scaled by
+CARRY_SCALE). The output φ_Q holds the Q-value of grasping in each cell.
+
+Why the second channel: the scripted expert's choice depends on which key point goes where,
+which follows from the order along the path; s marks neither end, and five 3 × 3
+convolutions see 11 × 11 cells of the 10 × 16. Behaviour cloning on synthetic expert states
+(ropes drawn as the camera sees them, random curves and perturbed targets; a net of this
+shape, 2000 states, 1000 held out) matched the expert's cell in 0.45 from s alone (0.50
+with 6000 states) and in 0.64 from s and the carry (within one cell 0.69 and 0.85)."""
 
 from __future__ import annotations
 
@@ -17,29 +26,36 @@ from .checkpoint import load_state
 
 WEIGHTS = Path(__file__).resolve().parent / "weights" / "reshape_dqn.pt"
 CHANNELS = (32, 64, 64, 32)
+INPUTS = 2  # s, carry
+CARRY_SCALE = 4.0  # cell widths to the input's unit (8 cells, the clip, reads 2)
 
 
 class ReshapeDQN(nn.Module):
-    """(N, 1, 10, 16) states -> (N, 10, 16) Q-values; 3×3 convolutions, padding 1."""
+    """(N, 2, 10, 16) inputs (:func:`dqn_input`) -> (N, 10, 16) Q-values; 3×3 convolutions, padding 1."""
 
     def __init__(self) -> None:
         super().__init__()
         layers: list[nn.Module] = []
-        inputs = 1
+        inputs = INPUTS
         for outputs in CHANNELS:
             layers += [nn.Conv2d(inputs, outputs, 3, padding=1), nn.BatchNorm2d(outputs), nn.ReLU(inplace=True)]
             inputs = outputs
         layers.append(nn.Conv2d(inputs, 1, 3, padding=1))  # the fifth: one Q-value per cell
         self.layers = nn.Sequential(*layers)
 
-    def forward(self, states: torch.Tensor) -> torch.Tensor:
-        return self.layers(states / 3.0)[:, 0]
+    def forward(self, inputs: torch.Tensor) -> torch.Tensor:
+        return self.layers(inputs)[:, 0]
 
 
-def q_values(model: ReshapeDQN, s: np.ndarray) -> np.ndarray:
-    """(10, 16) φ_Q(s) for one state."""
+def dqn_input(s: np.ndarray, carry: np.ndarray) -> np.ndarray:
+    """(2, 10, 16) float32: s / 3 and carry / CARRY_SCALE."""
+    return np.stack([np.asarray(s, np.float32) / 3.0, np.asarray(carry, np.float32) / CARRY_SCALE])
+
+
+def q_values(model: ReshapeDQN, s: np.ndarray, carry: np.ndarray) -> np.ndarray:
+    """(10, 16) φ_Q for one state and its carry grid."""
     with torch.no_grad():
-        return model(torch.from_numpy(np.asarray(s, dtype=np.float32))[None, None])[0].numpy()
+        return model(torch.from_numpy(dqn_input(s, carry))[None])[0].numpy()
 
 
 def valid_cells(s: np.ndarray) -> np.ndarray:
@@ -47,9 +63,9 @@ def valid_cells(s: np.ndarray) -> np.ndarray:
     return np.asarray(s) >= 2
 
 
-def best_cell(model: ReshapeDQN, s: np.ndarray) -> tuple[int, int]:
-    """argmax over valid cells of φ_Q(s)."""
-    q = np.where(valid_cells(s), q_values(model, s), -np.inf)
+def best_cell(model: ReshapeDQN, s: np.ndarray, carry: np.ndarray) -> tuple[int, int]:
+    """argmax over valid cells of φ_Q(s, carry)."""
+    q = np.where(valid_cells(s), q_values(model, s, carry), -np.inf)
     i, j = np.unravel_index(int(np.argmax(q)), q.shape)
     return int(i), int(j)
 
