@@ -7,10 +7,10 @@ CARRY_SCALE). The output φ_Q holds the Q-value of grasping in each cell.
 
 Why the second channel: the scripted expert's choice depends on which key point goes where,
 which follows from the order along the path; s marks neither end, and five 3 × 3
-convolutions see 11 × 11 cells of the 10 × 16. Behaviour cloning on synthetic expert states
-(ropes drawn as the camera sees them, random curves and perturbed targets; a net of this
-shape, 2000 states, 1000 held out) matched the expert's cell in 0.45 from s alone (0.50
-with 6000 states) and in 0.64 from s and the carry (within one cell 0.69 and 0.85)."""
+convolutions see 11 × 11 cells of the 10 × 16. ``benchmarks/reshape_inputs.py`` (behaviour
+cloning by a net of this shape on synthetic expert states, 2000 trained, 1000 held out,
+seed 2): the expert's cell from s alone 0.461 (within one cell 0.681), from s and the carry
+0.612 (0.835); with 6000 states s alone reached 0.504 (a precursor script)."""
 
 from __future__ import annotations
 
