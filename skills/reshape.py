@@ -381,7 +381,7 @@ def carry_grid(view: RopeView, target: Target) -> np.ndarray:
     widths, clipped at CARRY_CLIP_CELLS; 0 elsewhere. The DQN's second input channel (a
     departure from §5.5.5, whose input is s alone: s does not say which end is which, and
     which key point goes where follows from the order along the path, beyond what five
-    3 × 3 convolutions see; benchmarks/reshape.py and the README have the figures)."""
+    3 × 3 convolutions see; benchmarks/reshape_inputs.py and the README have the figures)."""
     shape = view.mask.shape
     points = view.path.points_px
     goal = target.path.matched_to(view.path).points_px
