@@ -29,7 +29,6 @@ import sys
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 from tqdm import tqdm
@@ -90,10 +89,9 @@ def bent(points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 def states(count: int, seed: int, camera, targets, progress: bool) -> dict[str, np.ndarray]:
     """``count`` (s, carry, expert cell) triples."""
     from skills.perception.rope import NoRope, overlap, state
-    from skills.reshape import ROPE_WIDTH_M, _rope_pixels, carry_grid, expert_cell, observe
+    from skills.reshape import _rope_pixels, carry_grid, drawn_mask, expert_cell, observe
 
     rng = np.random.default_rng(seed)
-    width = max(1, round(camera.width_px(ROPE_WIDTH_M)))
     out: dict[str, list] = {"s": [], "carry": [], "cell": []}
     bar = tqdm(total=count, desc=f"states (seed {seed})", disable=not progress)
     while len(out["s"]) < count:
@@ -103,10 +101,8 @@ def states(count: int, seed: int, camera, targets, progress: bool) -> dict[str, 
         else:
             source = target if rng.random() < 0.8 else targets[int(rng.integers(len(targets)))]
             xy = bent(source.points_m, rng)
-        mask = np.zeros(camera.shape, np.uint8)
-        cv2.polylines(mask, [_rope_pixels(xy, camera).round().astype(np.int32)], False, 1, width)
         try:
-            view = observe(mask.astype(bool))
+            view = observe(drawn_mask(_rope_pixels(xy, camera), camera))
         except NoRope:
             continue
         s = state(view.grid, target.grid)
@@ -127,19 +123,21 @@ def inputs(data: dict[str, np.ndarray], carry: bool) -> np.ndarray:
     return x if carry else x[:, :1]
 
 
-def mirrors(x: np.ndarray, s: np.ndarray, cells: np.ndarray):
-    xs, ss, cs = [], [], []
-    for flip_rows in (False, True):
-        for flip_cols in (False, True):
-            r, c = (-1 if flip_rows else 1), (-1 if flip_cols else 1)
-            xs.append(x[:, :, ::r, ::c].copy())
-            ss.append(s[:, ::r, ::c].copy())
-            cs.append(
-                np.stack(
-                    [9 - cells[:, 0] if flip_rows else cells[:, 0], 15 - cells[:, 1] if flip_cols else cells[:, 1]], 1
-                )
-            )
-    return np.concatenate(xs), np.concatenate(ss), np.concatenate(cs)
+def mirrors(data: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Every state's four mirror images, as the trainer replays them
+    (:func:`sim.training.train_reshape.mirrored`)."""
+    from sim.training.train_reshape import Transition, mirrored
+
+    per_state = [
+        mirrored(Transition(s, carry, (int(cell[0]), int(cell[1])), 0.0, None, None))
+        for s, carry, cell in zip(data["s"], data["carry"], data["cell"], strict=True)
+    ]
+    images = [state[m] for m in range(4) for state in per_state]  # each mirror's states together
+    return {
+        "s": np.array([t.s for t in images]),
+        "carry": np.array([t.carry for t in images]),
+        "cell": np.array([t.cell for t in images]),
+    }
 
 
 def clone(train: dict[str, np.ndarray], test: dict[str, np.ndarray], carry: bool, epochs: int, progress: bool):
@@ -151,9 +149,10 @@ def clone(train: dict[str, np.ndarray], test: dict[str, np.ndarray], carry: bool
     if not carry:  # the thesis' input: one channel
         first = net.layers[0]
         net.layers[0] = torch.nn.Conv2d(1, first.out_channels, 3, padding=1)
-    x, s, cells = mirrors(inputs(train, carry), train["s"], train["cell"])
-    x, y = torch.from_numpy(x), torch.from_numpy(cells[:, 0] * 16 + cells[:, 1])
-    valid = torch.from_numpy(valid_cells(s)).flatten(1)
+    images = mirrors(train)
+    x, cells = torch.from_numpy(inputs(images, carry)), images["cell"]
+    y = torch.from_numpy(cells[:, 0] * 16 + cells[:, 1])
+    valid = torch.from_numpy(valid_cells(images["s"])).flatten(1)
     optimiser = torch.optim.Adam(net.parameters(), lr=1e-3)
     for _ in tqdm(range(epochs), desc="cloning " + ("s and carry" if carry else "s alone"), disable=not progress):
         net.train()

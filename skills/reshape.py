@@ -148,13 +148,18 @@ class Target:
     points_m: np.ndarray | None = None
 
 
-def drawn_grid(pixels: np.ndarray, camera: TableCamera) -> np.ndarray:
-    """M_g of a rope lying along the polyline ``pixels`` (u, v), drawn as the top camera
-    sees the rope (ROPE_WIDTH_M wide)."""
+def drawn_mask(pixels: np.ndarray, camera: TableCamera) -> np.ndarray:
+    """The mask of a rope lying along the polyline ``pixels`` (u, v), drawn as the top
+    camera sees the rope (ROPE_WIDTH_M wide)."""
     mask = np.zeros(camera.shape, np.uint8)
     width = max(1, round(camera.width_px(ROPE_WIDTH_M)))
     cv2.polylines(mask, [pixels.round().astype(np.int32)], False, 1, width)
-    return spatial_grid(mask.astype(bool))
+    return mask.astype(bool)
+
+
+def drawn_grid(pixels: np.ndarray, camera: TableCamera) -> np.ndarray:
+    """M_g of a rope lying along the polyline ``pixels``, drawn as :func:`drawn_mask`."""
+    return spatial_grid(drawn_mask(pixels, camera))
 
 
 def _rope_pixels(xy_m: np.ndarray, camera: TableCamera) -> np.ndarray:
