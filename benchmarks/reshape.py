@@ -96,7 +96,7 @@ def episode(job: tuple[int, str]) -> dict:
                 failure = "no part of the rope left to grasp"
                 break
             if policy == "dqn":
-                cell = best_cell(dqn, s, observation.carry)
+                cell = best_cell(dqn, s, observation.features)
             elif policy == "expert":
                 cell = expert_cell(s, observation.view, env.target, observation.view.mask.shape)
             else:

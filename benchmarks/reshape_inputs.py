@@ -1,6 +1,7 @@
 """What the reshaping DQN's input carries of the scripted expert's choice: behaviour cloning,
-by a net of the DQN's shape, of the expert's cell from s alone (thesis §5.5.5's input) and
-from s with the carry channel (:func:`skills.reshape.carry_grid`, the departure), on the same
+by a net of the DQN's shape, of the expert's cell from s alone (thesis §5.5.5's input), from
+s with the carry channel, and from s with all three action features
+(:func:`skills.reshape.action_features`: carry, ends, fills; the departure), on the same
 states. A diagnostic of the input, not of the policy (``benchmarks/reshape.py`` measures the
 policy): if a net of this shape cannot learn the expert's choice from an input, a DQN that
 learns from the expert's demonstrations cannot either.
@@ -16,8 +17,9 @@ entropy over valid cells, Adam 1e-3, batches of 64.
 
     python benchmarks/reshape_inputs.py [--train 2000] [--test 1000] [--epochs 25] [--seed 2]
 
-Last line: {"s_alone": agreement, "s_and_carry": ..., "s_alone_near": ..., "s_and_carry_near": ...,
-"train": N, "test": M} (near: within one cell of the expert's).
+Last line: {"s_alone": agreement, "s_and_carry": ..., "s_and_features": ..., "s_alone_near": ...,
+"s_and_carry_near": ..., "s_and_features_near": ..., "train": N, "test": M} (near: within one
+cell of the expert's).
 """
 
 from __future__ import annotations
@@ -87,12 +89,12 @@ def bent(points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 def states(count: int, seed: int, camera, targets, progress: bool) -> dict[str, np.ndarray]:
-    """``count`` (s, carry, expert cell) triples."""
+    """``count`` (s, action features, expert cell) triples."""
     from skills.perception.rope import NoRope, overlap, state
-    from skills.reshape import _rope_pixels, carry_grid, drawn_mask, expert_cell, observe
+    from skills.reshape import _rope_pixels, action_features, drawn_mask, expert_cell, observe
 
     rng = np.random.default_rng(seed)
-    out: dict[str, list] = {"s": [], "carry": [], "cell": []}
+    out: dict[str, list] = {"s": [], "features": [], "cell": []}
     bar = tqdm(total=count, desc=f"states (seed {seed})", disable=not progress)
     while len(out["s"]) < count:
         target = targets[int(rng.integers(len(targets)))]
@@ -109,18 +111,19 @@ def states(count: int, seed: int, camera, targets, progress: bool) -> dict[str, 
         if view.loops or overlap(s) >= 0.9:
             continue
         out["s"].append(s)
-        out["carry"].append(carry_grid(view, target))
+        out["features"].append(action_features(view, target, s))
         out["cell"].append(expert_cell(s, view, target, view.mask.shape))
         bar.update(1)
     bar.close()
     return {k: np.array(v) for k, v in out.items()}
 
 
-def inputs(data: dict[str, np.ndarray], carry: bool) -> np.ndarray:
+def inputs(data: dict[str, np.ndarray], channels: int) -> np.ndarray:
+    """The DQN's input channels, the first ``channels`` of them (s, carry, ends, fills)."""
     from skills.learning.reshape_dqn import dqn_input
 
-    x = np.array([dqn_input(s, c) for s, c in zip(data["s"], data["carry"], strict=True)])
-    return x if carry else x[:, :1]
+    x = np.array([dqn_input(s, f) for s, f in zip(data["s"], data["features"], strict=True)])
+    return x[:, :channels]
 
 
 def mirrors(data: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -129,32 +132,35 @@ def mirrors(data: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     from sim.training.train_reshape import Transition, mirrored
 
     per_state = [
-        mirrored(Transition(s, carry, (int(cell[0]), int(cell[1])), 0.0, None, None))
-        for s, carry, cell in zip(data["s"], data["carry"], data["cell"], strict=True)
+        mirrored(Transition(s, features, (int(cell[0]), int(cell[1])), 0.0, None, None))
+        for s, features, cell in zip(data["s"], data["features"], data["cell"], strict=True)
     ]
     images = [state[m] for m in range(4) for state in per_state]  # each mirror's states together
     return {
         "s": np.array([t.s for t in images]),
-        "carry": np.array([t.carry for t in images]),
+        "features": np.array([t.features for t in images]),
         "cell": np.array([t.cell for t in images]),
     }
 
 
-def clone(train: dict[str, np.ndarray], test: dict[str, np.ndarray], carry: bool, epochs: int, progress: bool):
+INPUTS = {"s alone": 1, "s and carry": 2, "s and features": 4}  # the DQN's first channels
+
+
+def clone(train: dict[str, np.ndarray], test: dict[str, np.ndarray], name: str, epochs: int, progress: bool):
     """Held-out agreement with the expert (exact, within one cell) of a net cloned from the input."""
     from skills.learning.reshape_dqn import ReshapeDQN, valid_cells
 
     torch.manual_seed(0)
     net = ReshapeDQN()
-    if not carry:  # the thesis' input: one channel
-        first = net.layers[0]
-        net.layers[0] = torch.nn.Conv2d(1, first.out_channels, 3, padding=1)
+    channels = INPUTS[name]
+    first = net.layers[0]
+    net.layers[0] = torch.nn.Conv2d(channels, first.out_channels, 3, padding=1)  # seeded as before for each input
     images = mirrors(train)
-    x, cells = torch.from_numpy(inputs(images, carry)), images["cell"]
+    x, cells = torch.from_numpy(inputs(images, channels)), images["cell"]
     y = torch.from_numpy(cells[:, 0] * 16 + cells[:, 1])
     valid = torch.from_numpy(valid_cells(images["s"])).flatten(1)
     optimiser = torch.optim.Adam(net.parameters(), lr=1e-3)
-    for _ in tqdm(range(epochs), desc="cloning " + ("s and carry" if carry else "s alone"), disable=not progress):
+    for _ in tqdm(range(epochs), desc=f"cloning from {name}", disable=not progress):
         net.train()
         order = torch.randperm(len(x))
         for start in range(0, len(x), 64):
@@ -166,7 +172,7 @@ def clone(train: dict[str, np.ndarray], test: dict[str, np.ndarray], carry: bool
             optimiser.step()
     net.eval()
     with torch.no_grad():
-        q = net(torch.from_numpy(inputs(test, carry))).numpy()
+        q = net(torch.from_numpy(inputs(test, channels))).numpy()
     q = np.where(valid_cells(test["s"]), q, -np.inf)
     chosen = np.array([np.unravel_index(int(np.argmax(a)), a.shape) for a in q])
     exact = float(np.mean((chosen == test["cell"]).all(axis=1)))
@@ -191,17 +197,16 @@ def main(argv: list[str] | None = None) -> int:
     targets = [named_target(name, heading, camera) for name, heading in TARGET_SHAPES]
     train = states(args.train, args.seed, camera, targets, True)
     test = states(args.test, args.seed + 1, camera, targets, True)
-    alone = clone(train, test, False, args.epochs, True)
-    both = clone(train, test, True, args.epochs, True)
+    results = {name: clone(train, test, name, args.epochs, True) for name in INPUTS}
     print(f"expert's cell, held out ({args.test} states; trained on {args.train}, seed {args.seed}):")
-    print(f"  from s alone      {alone[0]:.3f}  (within one cell {alone[1]:.3f})")
-    print(f"  from s and carry  {both[0]:.3f}  (within one cell {both[1]:.3f})")
+    for name, (exact, near) in results.items():
+        print(f"  from {name:<15} {exact:.3f}  (within one cell {near:.3f})")
     print(f"  ({time.perf_counter() - started:.0f} s)")
-    figures = {
-        "s_alone": alone[0],
-        "s_and_carry": both[0],
-        "s_alone_near": alone[1],
-        "s_and_carry_near": both[1],
+    figures: dict[str, float | int] = {}
+    for name, (exact, near) in results.items():
+        key = name.replace(" ", "_")
+        figures[key], figures[f"{key}_near"] = exact, near
+    figures |= {
         "train": args.train,
         "test": args.test,
         "epochs": args.epochs,

@@ -401,6 +401,32 @@ def carry_grid(view: RopeView, target: Target) -> np.ndarray:
     return carry
 
 
+FEATURES = ("carry", "ends", "fills")  # action_features' channels, in order
+
+
+def action_features(view: RopeView, target: Target, s: np.ndarray) -> np.ndarray:
+    """(3, 10, 16) float32, what the DQN reads beside s of a grasp in each cell (a departure
+    from §5.5.5, whose input is s alone; benchmarks/reshape_inputs.py measures each):
+    - carry: :func:`carry_grid`, how far the grasp's key point would be carried, in cell widths;
+    - ends: 1 in the cells of the END_POINTS key points at either end of the path (s does
+      not say where the rope ends, and an end moves differently from the body: it slides
+      along the rope where a body point drags it);
+    - fills: 1 in the rope's cells whose grasp would be dropped in a cell of the target only
+      (s = 1), a drop that fills a missing cell."""
+    shape = view.mask.shape
+    points = view.path.points_px
+    goal = target.path.matched_to(view.path).points_px
+    n, m = len(points), len(goal)
+    ends = np.zeros(view.grid.shape, np.float32)
+    for k in [*range(END_POINTS), *range(n - END_POINTS, n)]:
+        ends[cell_of(points[k], shape)] = 1.0
+    fills = np.zeros(view.grid.shape, np.float32)
+    for i, j in np.argwhere(view.grid > 0):
+        k = grasp_key_point((int(i), int(j)), points, shape)
+        fills[i, j] = float(s[cell_of(goal[release_index(k, n, m)], shape)] == 1)
+    return np.stack([carry_grid(view, target), ends, fills])
+
+
 def plan_action(cell: tuple[int, int], view: RopeView, target: Target) -> Action:
     """The grasp key point in ``cell``, the gripper's direction there (a line fitted to the
     rope's pixels in the cell, pointing along the path), its release point and direction."""
@@ -780,7 +806,7 @@ class ReshapeRope(MotionSkill):
                             f"({sorted(progress.refused)})"
                         )
                     if policy == "dqn":
-                        cell = best_cell(dqn, pickable, carry_grid(view, progress.target))
+                        cell = best_cell(dqn, pickable, action_features(view, progress.target, s))
                     elif policy == "expert":
                         cell = expert_cell(pickable, view, progress.target, view.mask.shape)
                     else:

@@ -32,17 +32,21 @@ def _state() -> np.ndarray:
     return s
 
 
-def _carry(s: np.ndarray) -> np.ndarray:
-    """A carry grid for _state(): the rope-only cells far from their places, the rest near."""
+def _features(s: np.ndarray) -> np.ndarray:
+    """Action features for _state(): the rope-only cells far from their places, the rest
+    near; the rope's first and last cells its ends; the rope-only cells' drops fill."""
     carry = np.zeros(s.shape, np.float32)
     carry[s == 2] = 3.0
     carry[s == 3] = 0.5
-    return carry
+    rope = np.argwhere(s >= 2)
+    ends = np.zeros(s.shape, np.float32)
+    ends[tuple(rope[0])] = ends[tuple(rope[-1])] = 1.0
+    return np.stack([carry, ends, (s == 2).astype(np.float32)])
 
 
 def _transition(cell: tuple[int, int], r: float, after: np.ndarray | None, demo: bool = False) -> Transition:
     s = _state()
-    return Transition(s, _carry(s), cell, r, after, None if after is None else _carry(after), demo)
+    return Transition(s, _features(s), cell, r, after, None if after is None else _features(after), demo)
 
 
 def test_the_reward_follows_eq_5_3() -> None:
@@ -60,14 +64,17 @@ def test_the_dqn_maps_a_grid_to_a_grid_and_picks_only_where_the_rope_is() -> Non
     model = ReshapeDQN().eval()
     convolutions = [m for m in model.modules() if isinstance(m, torch.nn.Conv2d)]
     assert len(convolutions) == 5 and sum(isinstance(m, torch.nn.BatchNorm2d) for m in model.modules()) == 4
-    s, carry = _state(), _carry(_state())
-    assert q_values(model, s, carry).shape == (10, 16)
+    s, features = _state(), _features(_state())
+    assert q_values(model, s, features).shape == (10, 16)
     assert (valid_cells(s) == (s >= 2)).all()
-    i, j = best_cell(model, s, carry)
+    i, j = best_cell(model, s, features)
     assert s[i, j] >= 2
-    q = np.where(s >= 2, q_values(model, s, carry), -np.inf)
+    q = np.where(s >= 2, q_values(model, s, features), -np.inf)
     assert q[i, j] == q.max()
-    assert not np.allclose(q_values(model, s, carry), q_values(model, s, np.zeros_like(carry)))  # it reads the carry
+    for channel in range(3):  # it reads each feature
+        other = features.copy()
+        other[channel] = 0.0
+        assert not np.allclose(q_values(model, s, features), q_values(model, s, other))
 
 
 def test_a_transition_and_its_mirror_images_keep_the_cell_on_the_same_rope() -> None:
@@ -77,11 +84,16 @@ def test_a_transition_and_its_mirror_images_keep_the_cell_on_the_same_rope() -> 
     images = mirrored(_transition((2, 4), 7.0, after))
     assert len(images) == 4
     for t in images:
-        assert t.s[t.cell] == s[2, 4] and t.r == 7.0 and t.carry[t.cell] == _carry(s)[2, 4]
+        assert (
+            t.s[t.cell] == s[2, 4]
+            and t.r == 7.0
+            and (t.features[:, t.cell[0], t.cell[1]] == _features(s)[:, 2, 4]).all()
+        )
         assert t.s_next is not None and t.s_next.sum() == after.sum()
     flipped = images[3]  # rows and columns both
     assert flipped.cell == (7, 11) and (flipped.s == s[::-1, ::-1]).all()
-    assert (flipped.carry == _carry(s)[::-1, ::-1]).all() and (flipped.carry_next == _carry(after)[::-1, ::-1]).all()
+    assert (flipped.features == _features(s)[:, ::-1, ::-1]).all()
+    assert (flipped.features_next == _features(after)[:, ::-1, ::-1]).all()
     assert mirrored(_transition((2, 4), 1.0, None))[1].s_next is None
     assert all(t.demo for t in mirrored(_transition((2, 4), 1.0, None, demo=True)))
 
@@ -107,8 +119,8 @@ def test_the_target_is_r_plus_gamma_q_of_the_target_net_at_the_online_net_s_choi
     going = _transition((2, 4), 5.0, s)
     y = _targets(model, target_net, [ended, going])
     assert y[0].item() == pytest.approx(10.0)  # an ended episode: y = r
-    a = best_cell(model, s, _carry(s))  # chosen by the online net over valid cells ...
-    expected = 5.0 + GAMMA * q_values(target_net, s, _carry(s))[a]  # ... valued by the target net
+    a = best_cell(model, s, _features(s))  # chosen by the online net over valid cells ...
+    expected = 5.0 + GAMMA * q_values(target_net, s, _features(s))[a]  # ... valued by the target net
     assert y[1].item() == pytest.approx(expected, rel=1e-5)
 
 
@@ -143,8 +155,8 @@ def test_a_demonstrated_cell_becomes_the_dqn_s_choice_and_an_explored_one_only_b
             replay.add(_transition(gained, 2 * K_REWARD, None))
         for _ in range(150):
             learn(model, target_net, optimiser, replay)
-        chosen[demo] = best_cell(model, s, _carry(s))
-        q = np.where(s >= 2, q_values(model, s, _carry(s)), -np.inf)
+        chosen[demo] = best_cell(model, s, _features(s))
+        q = np.where(s >= 2, q_values(model, s, _features(s)), -np.inf)
         runner_up = np.sort(q.ravel())[-2]
         assert q.max() - runner_up > 1.0  # a clear lead, not a tie broken by chance
     assert chosen[True] == lost

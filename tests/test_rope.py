@@ -396,6 +396,30 @@ def test_the_carry_grid_says_how_far_each_rope_cell_s_grasp_would_be_carried() -
     assert carry_grid(current, far).max() == CARRY_CLIP_CELLS
 
 
+def test_the_action_features_mark_the_rope_s_ends_and_the_grasps_whose_drop_fills_a_missing_cell() -> None:
+    from skills.reshape import END_POINTS, action_features, carry_grid, observe, plan_action
+
+    current = observe(_drawn([(60, 300), (420, 300)]))  # along the bottom ...
+    target = _line_target([(60, 300), (240, 300), (420, 200)])  # ... its target on it, then rising
+    s = state(current.grid, target.grid)
+    carry, ends, fills = action_features(current, target, s)
+    assert (carry == carry_grid(current, target)).all()
+    points = current.path.points_px
+    end_cells = {
+        cell_of(points[k], (360, 480)) for k in [*range(END_POINTS), *range(len(points) - END_POINTS, len(points))]
+    }
+    assert {tuple(int(v) for v in c) for c in np.argwhere(ends == 1)} == end_cells
+    columns = [j for _, j in end_cells]
+    assert all(j <= 2 or j >= 13 for j in columns) and min(columns) <= 2 and max(columns) >= 13  # x 60, 420 px
+    goal = target.path.matched_to(current.path).points_px
+    rope = [(int(i), int(j)) for i, j in np.argwhere(current.grid > 0)]
+    for cell in rope:  # 1 where the grasp's place lies in a cell of the target only
+        place = goal[plan_action(cell, current, target).release]
+        assert fills[cell] == float(s[cell_of(place, (360, 480))] == 1)
+    assert fills[current.grid == 0].sum() == 0
+    assert not fills[8, 3] and fills[8, 13]  # dropped on the shared row on the left; above it on the right
+
+
 def test_a_crossed_rope_shows_a_loop_and_the_untangling_pulls_an_end_out_of_it() -> None:
     from skills.reshape import observe, untangle_action
 

@@ -23,7 +23,7 @@ from skills.reshape import (
     RopeView,
     TableCamera,
     Target,
-    carry_grid,
+    action_features,
     choosable,
     named_target,
     observe,
@@ -56,7 +56,7 @@ class Observation:
     s: np.ndarray  # (10, 16) state
     q: float
     view: RopeView
-    carry: np.ndarray  # (10, 16) how far each rope cell's grasp would be carried (the DQN's second input)
+    features: np.ndarray  # (3, 10, 16) what a grasp in each cell would do (skills.reshape.action_features)
     # M_g of the rope's true pixels in the same frame (the renderer's segmentation buffer),
     # for judging an episode only (``ReshapeEnv(truth=True)``); never the policy's input.
     truth_grid: np.ndarray | None = None
@@ -103,7 +103,7 @@ class ReshapeEnv:
         """The same view against the current target."""
         s = state(observation.view.grid, self.target.grid)
         view = observation.view
-        return Observation(s, overlap(s), view, carry_grid(view, self.target), observation.truth_grid)
+        return Observation(s, overlap(s), view, action_features(view, self.target, s), observation.truth_grid)
 
     def true_overlap(self, observation: Observation) -> float | None:
         """q(s) of the rope as it really lies (its true pixels' grid against the target), or
@@ -130,7 +130,7 @@ class ReshapeEnv:
         view = observe(self.segment(frame.image_rgb))
         s = state(view.grid, self.target.grid)
         truth = spatial_grid(rope_pixels(self.driver.backend, frame)) if self.truth else None
-        return Observation(s, overlap(s), view, carry_grid(view, self.target), truth)
+        return Observation(s, overlap(s), view, action_features(view, self.target, s), truth)
 
     def choosable(self, s: np.ndarray) -> np.ndarray:
         """The state as a policy should choose from it: refused cells marked empty."""

@@ -86,11 +86,11 @@ TARGET_SYNC = 100
 @dataclass
 class Transition:
     s: np.ndarray
-    carry: np.ndarray  # s's carry grid (skills.reshape.carry_grid), the DQN's second input
+    features: np.ndarray  # s's action features (skills.reshape.action_features), the DQN's other inputs
     cell: tuple[int, int]
     r: float
     s_next: np.ndarray | None  # None: the episode ended (q reached q_Th, or the rope was lost)
-    carry_next: np.ndarray | None
+    features_next: np.ndarray | None
     demo: bool = False  # the expert chose the cell
 
 
@@ -104,11 +104,11 @@ def mirrored(t: Transition) -> list[Transition]:
             def f(a: np.ndarray | None, fr: bool = flip_rows, fc: bool = flip_cols) -> np.ndarray | None:
                 if a is None:
                     return None
-                return a[:: -1 if fr else 1, :: -1 if fc else 1].copy()
+                return a[..., :: -1 if fr else 1, :: -1 if fc else 1].copy()  # the grid's axes, the last two
 
             i, j = t.cell
             cell = (rows - 1 - i if flip_rows else i, cols - 1 - j if flip_cols else j)
-            out.append(Transition(f(t.s), f(t.carry), cell, t.r, f(t.s_next), f(t.carry_next), t.demo))  # type: ignore[arg-type]
+            out.append(Transition(f(t.s), f(t.features), cell, t.r, f(t.s_next), f(t.features_next), t.demo))  # type: ignore[arg-type]
     return out
 
 
@@ -141,9 +141,9 @@ class RankReplay:
 
 def _targets(model: ReshapeDQN, target_net: ReshapeDQN, batch: list[Transition]) -> torch.Tensor:
     y = torch.tensor([t.r for t in batch], dtype=torch.float32)
-    nexts = [(n, t.s_next, t.carry_next) for n, t in enumerate(batch) if t.s_next is not None]
+    nexts = [(n, t.s_next, t.features_next) for n, t in enumerate(batch) if t.s_next is not None]
     if nexts:
-        states = torch.from_numpy(np.array([dqn_input(s, carry) for _, s, carry in nexts]))
+        states = torch.from_numpy(np.array([dqn_input(s, features) for _, s, features in nexts]))
         valid = torch.from_numpy(np.array([valid_cells(s) for _, s, _ in nexts]))
         with torch.no_grad():
             chosen = model(states).masked_fill(~valid, -1e9).flatten(1).argmax(dim=1)
@@ -167,7 +167,7 @@ def margin_loss(q_all: torch.Tensor, cells: torch.Tensor, valid: torch.Tensor) -
 def learn(model: ReshapeDQN, target_net: ReshapeDQN, optimiser: Any, replay: RankReplay) -> float:
     index, weights = replay.sample(min(BATCH, len(replay.items)))
     batch = [replay.items[i] for i in index]
-    states = torch.from_numpy(np.array([dqn_input(t.s, t.carry) for t in batch]))
+    states = torch.from_numpy(np.array([dqn_input(t.s, t.features) for t in batch]))
     cells = torch.tensor([t.cell[0] * t.s.shape[1] + t.cell[1] for t in batch])
     y = _targets(model, target_net, batch)
     model.train()
@@ -225,7 +225,13 @@ def _worker(connection: Any, seeds: list[int]) -> None:
                 env.set_target(target)
                 observation = env.rescore(observation)
             connection.send(
-                (observation.s, observation.q, observation.view.loops, env.choosable(observation.s), observation.carry)
+                (
+                    observation.s,
+                    observation.q,
+                    observation.view.loops,
+                    env.choosable(observation.s),
+                    observation.features,
+                )
             )
         elif command == "act":  # argument: a cell, or None for the expert's choice
             choosable = env.choosable(observation.s)
@@ -234,7 +240,7 @@ def _worker(connection: Any, seeds: list[int]) -> None:
             if after is not None:
                 observation = after
             answer = (
-                None if after is None else (after.s, after.q, after.view.loops, env.choosable(after.s), after.carry)
+                None if after is None else (after.s, after.q, after.view.loops, env.choosable(after.s), after.features)
             )
             connection.send((cell, r, void, answer))
 
@@ -300,7 +306,7 @@ def train_reshape_dqn(
     rewards: list[float] = []
     reached = 0
     voids = 0
-    # Per world: (s, q, loops, s with refused cells empty, carry), its target's transitions so far.
+    # Per world: (s, q, loops, s with refused cells empty, action features), its target's transitions so far.
     current: list[Any] = [None] * workers
     since_target = [0] * workers
     bar = tqdm(total=total, desc="reshape transitions", disable=not progress)
@@ -334,10 +340,10 @@ def train_reshape_dqn(
                 asked.append(w)
             for w in asked:
                 cell, r, void, after = worlds.answer(w)
-                s, carry = current[w][0], current[w][4]
+                s, features = current[w][0], current[w][4]
                 ended = after is None or after[1] >= q_threshold
-                s_next, carry_next = (None, None) if ended else (after[0], after[4])
-                for t in mirrored(Transition(s, carry, cell, r, s_next, carry_next, demo)):
+                s_next, features_next = (None, None) if ended else (after[0], after[4])
+                for t in mirrored(Transition(s, features, cell, r, s_next, features_next, demo)):
                     replay.add(t)
                 rewards.append(r)
                 voids += int(void)

@@ -1,16 +1,19 @@
 """The reshaping agent's DQN (thesis §5.5.5, Fig. 5.6): five convolutional layers with
 spatial batch normalisation and ReLU between them; input and output of the grid's size
 (10 × 16). The input holds the state s_t = 2·M_g + M_g* (eq. 5.1) scaled to [0, 1] and, a
-departure from §5.5.5, a second channel: per rope cell, how far the path projection would
-carry the rope grasped there (:func:`skills.reshape.carry_grid`, in cell widths, scaled by
-CARRY_SCALE). The output φ_Q holds the Q-value of grasping in each cell.
+departure from §5.5.5, three channels of what a grasp in each rope cell would do
+(:func:`skills.reshape.action_features`): how far the path projection would carry it (in
+cell widths, scaled by CARRY_SCALE), whether the cell holds an end of the rope, and
+whether its drop would fill a cell of the target only. The output φ_Q holds the Q-value of
+grasping in each cell.
 
-Why the second channel: the scripted expert's choice depends on which key point goes where,
-which follows from the order along the path; s marks neither end, and five 3 × 3
-convolutions see 11 × 11 cells of the 10 × 16. ``benchmarks/reshape_inputs.py`` (behaviour
+Why: the scripted expert's choice depends on which key point goes where, which follows from
+the order along the path; s marks neither end, and five 3 × 3 convolutions see 11 × 11
+cells of the 10 × 16. ``benchmarks/reshape_inputs.py`` (behaviour
 cloning by a net of this shape on synthetic expert states, 2000 trained, 1000 held out,
 seed 2): the expert's cell from s alone 0.461 (within one cell 0.681), from s and the carry
-0.612 (0.835); with 6000 states s alone reached 0.504 (a precursor script)."""
+0.612 (0.835); with 6000 states s alone reached 0.504 (a precursor script). With the
+ends and fills channels too, 0.674 (0.859; a precursor script on the same states)."""
 
 from __future__ import annotations
 
@@ -26,12 +29,12 @@ from .checkpoint import load_state
 
 WEIGHTS = Path(__file__).resolve().parent / "weights" / "reshape_dqn.pt"
 CHANNELS = (32, 64, 64, 32)
-INPUTS = 2  # s, carry
+INPUTS = 4  # s and skills.reshape.FEATURES: carry, ends, fills
 CARRY_SCALE = 4.0  # cell widths to the input's unit (8 cells, the clip, reads 2)
 
 
 class ReshapeDQN(nn.Module):
-    """(N, 2, 10, 16) inputs (:func:`dqn_input`) -> (N, 10, 16) Q-values; 3×3 convolutions, padding 1."""
+    """(N, 4, 10, 16) inputs (:func:`dqn_input`) -> (N, 10, 16) Q-values; 3×3 convolutions, padding 1."""
 
     def __init__(self) -> None:
         super().__init__()
@@ -47,15 +50,17 @@ class ReshapeDQN(nn.Module):
         return self.layers(inputs)[:, 0]
 
 
-def dqn_input(s: np.ndarray, carry: np.ndarray) -> np.ndarray:
-    """(2, 10, 16) float32: s / 3 and carry / CARRY_SCALE."""
-    return np.stack([np.asarray(s, np.float32) / 3.0, np.asarray(carry, np.float32) / CARRY_SCALE])
+def dqn_input(s: np.ndarray, features: np.ndarray) -> np.ndarray:
+    """(4, 10, 16) float32: s / 3, carry / CARRY_SCALE, ends, fills (``features``: the
+    (3, 10, 16) of :func:`skills.reshape.action_features`)."""
+    scale = np.array([CARRY_SCALE, 1.0, 1.0], np.float32)[:, None, None]
+    return np.concatenate([np.asarray(s, np.float32)[None] / 3.0, np.asarray(features, np.float32) / scale])
 
 
-def q_values(model: ReshapeDQN, s: np.ndarray, carry: np.ndarray) -> np.ndarray:
-    """(10, 16) φ_Q for one state and its carry grid."""
+def q_values(model: ReshapeDQN, s: np.ndarray, features: np.ndarray) -> np.ndarray:
+    """(10, 16) φ_Q for one state and its action features."""
     with torch.no_grad():
-        return model(torch.from_numpy(dqn_input(s, carry))[None])[0].numpy()
+        return model(torch.from_numpy(dqn_input(s, features))[None])[0].numpy()
 
 
 def valid_cells(s: np.ndarray) -> np.ndarray:
@@ -63,9 +68,9 @@ def valid_cells(s: np.ndarray) -> np.ndarray:
     return np.asarray(s) >= 2
 
 
-def best_cell(model: ReshapeDQN, s: np.ndarray, carry: np.ndarray) -> tuple[int, int]:
-    """argmax over valid cells of φ_Q(s, carry)."""
-    q = np.where(valid_cells(s), q_values(model, s, carry), -np.inf)
+def best_cell(model: ReshapeDQN, s: np.ndarray, features: np.ndarray) -> tuple[int, int]:
+    """argmax over valid cells of φ_Q(s, features)."""
+    q = np.where(valid_cells(s), q_values(model, s, features), -np.inf)
     i, j = np.unravel_index(int(np.argmax(q)), q.shape)
     return int(i), int(j)
 
