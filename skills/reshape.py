@@ -263,43 +263,48 @@ END_OVER_BODY = 2.0  # an astray end this many times farther off than the body's
 
 
 def expert_cell(s: np.ndarray, view: RopeView, target: Target, shape: tuple[int, int]) -> tuple[int, int]:
-    """The scripted expert (the demonstrator of §5.5.6). While either end of the rope lies
-    more than END_FIRST_PX from its place on the target, the worse one (§5.6: the agent
-    "learns to stretch the DLO in only 2 steps by simply adjusting the two extremities").
-    Then the grid's mismatches: of the key points that lie in a cell of the rope only
-    (s = 2) or whose place on the target lies in a cell of the target only (s = 1), the one
-    farthest from its place — each such move fills or clears a cell that costs q — in the
-    rope's body first, at its ends when the body has none or when an end lies more than
-    END_OVER_BODY times as far off as the body's worst. A key point already in the right
-    cells is moved only when no mismatch is left to chase.
-    Only points in valid cells (the rope's) are picked."""
+    """The scripted expert (the demonstrator of §5.5.6). It chooses among the cells a policy
+    can pick (the rope's, s ≥ 2), each judged by what its grasp would do: the key point the
+    grasp takes (:func:`grasp_key_point`) and how far the drop would carry it (its place on
+    the matched target path). While a cell whose grasp takes an end of the rope (one of the
+    END_POINTS key points at either end) would carry it more than END_FIRST_PX, the farthest
+    such (§5.6: the agent "learns to stretch the DLO in only 2 steps by simply adjusting the
+    two extremities"). Then the grid's mismatches: of the cells of the rope only (s = 2) or
+    whose drop lands in a cell of the target only (s = 1), the one carried farthest — each
+    such move fills or clears a cell that costs q — in the rope's body first, at its ends
+    when the body has none or when an end would be carried more than END_OVER_BODY times as
+    far as the body's farthest. A cell already in the right cells is picked only when no
+    mismatch is left to chase.
+
+    Judged by cells, not key points: an expert that chose a key point and then grasped the
+    one its cell's grasp takes (another cell than this rule's in 24 % of 300 synthetic
+    states) chose by one point and moved another, and its choice was no function of what a
+    grasp in each cell would do, which is what the DQN reads (:func:`action_features`)."""
     current = view.path.points_px
     goal = target.path.matched_to(view.path).points_px
     n, m = len(current), len(goal)
-    places = [goal[release_index(k, n, m)] for k in range(n)]
-    distances = np.array([np.linalg.norm(current[k] - places[k]) for k in range(n)])
-    valid = np.array([s[cell_of(point, shape)] >= 2 for point in current])
-    if not valid.any():
-        return random_cell(s, np.random.default_rng(0))
-    ends = [k for k in (1, n - 2) if valid[k]]
-    if ends and max(distances[k] for k in ends) > END_FIRST_PX:
-        k = max(ends, key=lambda i: distances[i])
-    else:
-        astray = valid & np.array(
-            [s[cell_of(current[k], shape)] == 2 or s[cell_of(places[k], shape)] == 1 for k in range(n)]
-        )
-        # The body before the ends: a rope lying straighter than the target reaches past its
-        # end, and pulling the end back only slides the rope along itself.
-        body = np.zeros(n, dtype=bool)
-        body[END_POINTS : n - END_POINTS] = True
-        pool = next(p for p in (astray & body, astray, valid) if p.any())
-        k = int(np.argmax(np.where(pool, distances, -1.0)))
-        # ... unless an end lies much farther off than anything in the body: then the body
-        # is near enough, and the end is what keeps q down.
-        end = int(np.argmax(np.where(astray & ~body, distances, -1.0)))
-        if astray[end] and not body[end] and distances[end] > END_OVER_BODY * distances[k]:
-            k = end
-    return cell_of(current[k], shape)
+    cells = [(int(i), int(j)) for i, j in np.argwhere(np.asarray(s) >= 2)]
+    if not cells:
+        raise ValueError("no cell of the rope to pick")
+    keys = [grasp_key_point(cell, current, shape) for cell in cells]
+    places = [goal[release_index(k, n, m)] for k in keys]
+    distances = np.array([np.linalg.norm(current[k] - place) for k, place in zip(keys, places, strict=True)])
+    end = np.array([k < END_POINTS or k >= n - END_POINTS for k in keys])
+    if (end & (distances > END_FIRST_PX)).any():
+        return cells[int(np.argmax(np.where(end, distances, -1.0)))]
+    astray = np.array(
+        [s[cell] == 2 or s[cell_of(place, shape)] == 1 for cell, place in zip(cells, places, strict=True)]
+    )
+    # The body before the ends: a rope lying straighter than the target reaches past its
+    # end, and pulling the end back only slides the rope along itself.
+    pool = next(p for p in (astray & ~end, astray, np.ones(len(cells), dtype=bool)) if p.any())
+    i = int(np.argmax(np.where(pool, distances, -1.0)))
+    # ... unless an end lies much farther off than anything in the body: then the body is
+    # near enough, and the end is what keeps q down.
+    e = int(np.argmax(np.where(astray & end, distances, -1.0)))
+    if astray[e] and end[e] and distances[e] > END_OVER_BODY * distances[i]:
+        i = e
+    return cells[i]
 
 
 def refused_after(
@@ -377,7 +382,7 @@ def grasp_key_point(cell: tuple[int, int], points: np.ndarray, shape: tuple[int,
     return min(pool, key=lambda i: float(np.linalg.norm(points[i] - centre)))
 
 
-CARRY_CLIP_CELLS = 8.0  # farther carries read as this far: past half the view, all one to the DQN
+CARRY_CLIP_CELLS = 20.0  # farther reads as this far: past the view's diagonal (18.9 cells), for a target off it
 
 
 def carry_grid(view: RopeView, target: Target) -> np.ndarray:
@@ -408,9 +413,9 @@ def action_features(view: RopeView, target: Target, s: np.ndarray) -> np.ndarray
     """(3, 10, 16) float32, what the DQN reads beside s of a grasp in each cell (a departure
     from §5.5.5, whose input is s alone; benchmarks/reshape_inputs.py measures each):
     - carry: :func:`carry_grid`, how far the grasp's key point would be carried, in cell widths;
-    - ends: 1 in the cells of the END_POINTS key points at either end of the path (s does
-      not say where the rope ends, and an end moves differently from the body: it slides
-      along the rope where a body point drags it);
+    - ends: 1 in the cells whose grasp takes an end of the rope, one of the END_POINTS key
+      points at either end of the path (s does not say where the rope ends, and an end moves
+      differently from the body: it slides along the rope where a body point drags it);
     - fills: 1 in the rope's cells whose grasp would be dropped in a cell of the target only
       (s = 1), a drop that fills a missing cell."""
     shape = view.mask.shape
@@ -418,11 +423,10 @@ def action_features(view: RopeView, target: Target, s: np.ndarray) -> np.ndarray
     goal = target.path.matched_to(view.path).points_px
     n, m = len(points), len(goal)
     ends = np.zeros(view.grid.shape, np.float32)
-    for k in [*range(END_POINTS), *range(n - END_POINTS, n)]:
-        ends[cell_of(points[k], shape)] = 1.0
     fills = np.zeros(view.grid.shape, np.float32)
     for i, j in np.argwhere(view.grid > 0):
         k = grasp_key_point((int(i), int(j)), points, shape)
+        ends[i, j] = float(k < END_POINTS or k >= n - END_POINTS)
         fills[i, j] = float(s[cell_of(goal[release_index(k, n, m)], shape)] == 1)
     return np.stack([carry_grid(view, target), ends, fills])
 

@@ -392,12 +392,12 @@ def test_the_carry_grid_says_how_far_each_rope_cell_s_grasp_would_be_carried() -
         expected = np.linalg.norm(action.grasp_px - target.path.matched_to(current.path).points_px[action.release])
         assert carry[i, j] == pytest.approx(min(expected / width_px, CARRY_CLIP_CELLS), rel=1e-5)
     assert np.median(carry[current.grid > 0]) == pytest.approx(60 / width_px, abs=0.3)
-    far = _line_target([(60, 20), (420, 20)])  # 280 px off: beyond the clip
+    far = _line_target([(60, -400), (420, -400)])  # 700 px off (above the view): beyond the clip
     assert carry_grid(current, far).max() == CARRY_CLIP_CELLS
 
 
 def test_the_action_features_mark_the_rope_s_ends_and_the_grasps_whose_drop_fills_a_missing_cell() -> None:
-    from skills.reshape import END_POINTS, action_features, carry_grid, observe, plan_action
+    from skills.reshape import END_POINTS, action_features, carry_grid, grasp_key_point, observe, plan_action
 
     current = observe(_drawn([(60, 300), (420, 300)]))  # along the bottom ...
     target = _line_target([(60, 300), (240, 300), (420, 200)])  # ... its target on it, then rising
@@ -405,9 +405,11 @@ def test_the_action_features_mark_the_rope_s_ends_and_the_grasps_whose_drop_fill
     carry, ends, fills = action_features(current, target, s)
     assert (carry == carry_grid(current, target)).all()
     points = current.path.points_px
-    end_cells = {
-        cell_of(points[k], (360, 480)) for k in [*range(END_POINTS), *range(len(points) - END_POINTS, len(points))]
-    }
+    end_cells = set()
+    for i, j in np.argwhere(current.grid > 0):  # the cells whose grasp takes an end's key point
+        k = grasp_key_point((int(i), int(j)), points, (360, 480))
+        if k < END_POINTS or k >= len(points) - END_POINTS:
+            end_cells.add((int(i), int(j)))
     assert {tuple(int(v) for v in c) for c in np.argwhere(ends == 1)} == end_cells
     columns = [j for _, j in end_cells]
     assert all(j <= 2 or j >= 13 for j in columns) and min(columns) <= 2 and max(columns) >= 13  # x 60, 420 px
@@ -418,6 +420,42 @@ def test_the_action_features_mark_the_rope_s_ends_and_the_grasps_whose_drop_fill
         assert fills[cell] == float(s[cell_of(place, (360, 480))] == 1)
     assert fills[current.grid == 0].sum() == 0
     assert not fills[8, 3] and fills[8, 13]  # dropped on the shared row on the left; above it on the right
+
+
+def test_the_expert_s_choice_is_a_function_of_what_the_dqn_reads() -> None:
+    # The expert judges each cell by what its grasp would do, so its choice follows from s and
+    # the action features alone (the DQN's input): ranked by the expert's rule written on
+    # them, the same cell, on ropes drawn at random against a bent target.
+    from skills.reshape import END_FIRST_PX, END_OVER_BODY, action_features, expert_cell, observe
+
+    def by_features(s: np.ndarray, features: np.ndarray) -> tuple[int, int]:
+        carry, ends, fills = features
+        valid, end, astray = s >= 2, ends > 0, (s == 2) | (fills > 0)
+        far = end & valid & (carry > END_FIRST_PX / 30.0)  # 30 px a cell
+        if far.any():
+            best = np.where(far, carry, -1.0)
+        else:
+            pool = next(p for p in (astray & ~end & valid, astray & valid, valid) if p.any())
+            best = np.where(pool, carry, -1.0)
+            ends_astray = np.where(astray & end & valid, carry, -1.0)
+            if ends_astray.max() > END_OVER_BODY * best.max():
+                best = ends_astray
+        i, j = np.unravel_index(int(np.argmax(best)), best.shape)
+        return int(i), int(j)
+
+    target = _line_target([(60, 150), (200, 150), (330, 90), (420, 150)])
+    rng = np.random.default_rng(4)
+    compared = 0
+    for _ in range(20):
+        xs = np.sort(rng.uniform(40, 440, 5))
+        ys = rng.uniform(60, 300, 5)
+        view = observe(_drawn([(int(x), int(y)) for x, y in zip(xs, ys, strict=True)], width=4))
+        s = state(view.grid, target.grid)
+        if view.loops or not (s >= 2).any():
+            continue
+        assert expert_cell(s, view, target, (360, 480)) == by_features(s, action_features(view, target, s))
+        compared += 1
+    assert compared >= 15
 
 
 def test_a_crossed_rope_shows_a_loop_and_the_untangling_pulls_an_end_out_of_it() -> None:

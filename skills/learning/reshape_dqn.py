@@ -30,7 +30,7 @@ from .checkpoint import load_state
 WEIGHTS = Path(__file__).resolve().parent / "weights" / "reshape_dqn.pt"
 CHANNELS = (32, 64, 64, 32)
 INPUTS = 4  # s and skills.reshape.FEATURES: carry, ends, fills
-CARRY_SCALE = 4.0  # cell widths to the input's unit (8 cells, the clip, reads 2)
+CARRY_SCALE = 4.0  # cell widths to the input's unit (the view's width, 16 cells, reads 4)
 
 
 class ReshapeDQN(nn.Module):
