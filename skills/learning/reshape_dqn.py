@@ -10,10 +10,13 @@ grasping in each cell.
 Why: the scripted expert's choice depends on which key point goes where, which follows from
 the order along the path; s marks neither end, and five 3 × 3 convolutions see 11 × 11
 cells of the 10 × 16. ``benchmarks/reshape_inputs.py`` (behaviour
-cloning by a net of this shape on synthetic expert states, 2000 trained, 1000 held out,
-seed 2): the expert's cell from s alone 0.461 (within one cell 0.681), from s and the carry
+cloning by a net of this shape on synthetic states of the expert as it chose by key points,
+2000 trained, 1000 held out, seed 2): the expert's cell from s alone 0.461 (within one cell 0.681), from s and the carry
 0.612 (0.835); with 6000 states s alone reached 0.504 (a precursor script). With the
-ends and fills channels too, 0.674 (0.859; a precursor script on the same states)."""
+ends and fills channels too, 0.674 (0.859; a precursor script on the same states). The
+expert now judges cells by these same features; the DQN trained from it (ade2948) reaches
+q > 0.9 in < 12 steps in 0.800 of ``benchmarks/reshape.py``'s 30 scenarios, against 0.600
+on s alone."""
 
 from __future__ import annotations
 
