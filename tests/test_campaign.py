@@ -99,6 +99,12 @@ def without_wall(rows: list[dict]) -> dict[int, dict]:
     return {row["seed"]: {k: v for k, v in row.items() if k != "wall_s"} for row in rows}
 
 
+# The tests that read ``twenty`` run on one xdist worker (``--dist loadgroup``): a module
+# fixture is made once per worker that needs it, and it is two campaigns (90 s on a loaded
+# machine of two cores) — made on both workers it cost the suite that much a second time.
+TWENTY = pytest.mark.xdist_group("campaign-twenty")
+
+
 @pytest.fixture(scope="module")
 def twenty(tmp_path_factory) -> dict:
     """One campaign of 20 seeds on 2 workers and the first 8 of them on 1 worker (shared)."""
@@ -112,6 +118,7 @@ def twenty(tmp_path_factory) -> dict:
 # -- the embedded cluster --------------------------------------------------------------------
 
 
+@TWENTY
 def test_a_campaign_of_twenty_seeds_on_two_workers_records_each_once(twenty):
     done, root = twenty["two"], twenty["root"]
     assert done.returncode == 0, done.stderr
@@ -142,6 +149,7 @@ def test_a_campaign_of_twenty_seeds_on_two_workers_records_each_once(twenty):
     assert (root / "two" / "report.html").stat().st_size > 10_000
 
 
+@TWENTY
 def test_the_rows_are_the_same_with_one_worker_and_with_two(twenty):
     assert twenty["one"].returncode == 0, twenty["one"].stderr
     one = without_wall(read_episodes(twenty["root"] / "one"))
@@ -251,6 +259,7 @@ def test_an_episode_past_the_wall_clock_limit_is_stopped_and_recorded_as_error(t
     assert all(r["reason"] == "ran past --max-time 3 s (wall clock); its worker was stopped" for r in rows)
 
 
+@TWENTY
 def test_a_standing_head_given_by_address_runs_the_campaign(tmp_path, twenty):
     if shutil.which("ray") is None:
         pytest.skip("the ray command is not installed")
@@ -327,6 +336,7 @@ def test_bad_campaign_input_is_refused_before_ray_starts(tmp_path):
         assert not (tmp_path / "camp").exists()
 
 
+@TWENTY
 def test_a_recorded_campaign_is_not_overwritten_and_a_changed_tree_is_not_resumed(tmp_path, twenty):
     shutil.copytree(twenty["root"] / "two", tmp_path / "camp")
     write_tree(tmp_path)
@@ -472,6 +482,7 @@ def test_a_last_line_cut_short_is_dropped_and_repaired(tmp_path):
 # -- the report -------------------------------------------------------------------------------
 
 
+@TWENTY
 def test_report_rebuilds_from_the_episodes(tmp_path, twenty):
     shutil.copytree(twenty["root"] / "two", tmp_path / "camp")
     (tmp_path / "camp" / "report.html").unlink()
@@ -523,6 +534,7 @@ window.addEventListener('load', () => {
 """
 
 
+@TWENTY
 def test_the_report_renders_in_a_real_headless_browser(tmp_path, twenty):
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
     if chromium is None:

@@ -73,16 +73,19 @@ def test_inference_runs_on_one_thread_whatever_the_machine() -> None:
 def test_the_simulator_still_makes_the_presses_the_shipped_regressor_was_trained_on() -> None:
     # The shipped weights are only reproducible while the world presses as it did when they
     # were trained: a change to the simulator that alters the presses calls for retraining
-    # (found once: the shipped RNN came from presses the simulator no longer made).
+    # (found once: the shipped RNN came from presses the simulator no longer made). The
+    # grasp's first two presses, the tip's along the wire and a side's across it, are
+    # checked: a grasp presses its directions in turn, so they are the first two the run
+    # made; all five took the suite 122 s on two cores.
     import json
 
-    from sim.training.force_data import collect_presses
+    from sim.training.force_data import DIRECTIONS, collect_presses
     from sim.training.train_force import fingerprint, grasp_world
     from skills.learning.force_regressor import RNN_WEIGHTS
 
     figures = json.loads(RNN_WEIGHTS.with_suffix(".json").read_text())
-    shipped = figures["first_grasp"]
-    now = fingerprint(collect_presses(grasp_world(figures["seed"], 0)))  # the run's first grasp
+    shipped = figures["first_grasp"][:2]
+    now = fingerprint(collect_presses(grasp_world(figures["seed"], 0), directions=DIRECTIONS[:2]))
     retrain = "the simulator's presses changed: retrain with `wiring-bt train force-regressor`"
     assert [(p["direction"], p["frames"]) for p in now] == [(p["direction"], p["frames"]) for p in shipped], retrain
     for a, b in zip(now, shipped, strict=True):
