@@ -32,6 +32,7 @@ import json
 import multiprocessing
 import statistics
 import sys
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +66,13 @@ def rope_far_m(env: Any) -> float:
     return round(float(np.linalg.norm(rope - centre, axis=1).max()), 3)
 
 
+def void_kind(failure: str | None) -> str:
+    """What made a step void, without its figures: the failure's head (``nothing grasped``,
+    ``cannot reach the rope there (carrying)``, ``collision during pick_and_drop (lifting)``,
+    ...), or ``no rope in the cell`` where the policy picked an empty one."""
+    return "no rope in the cell" if failure is None else failure.split(":", 1)[0]
+
+
 def episode(job: tuple[int, str]) -> dict:
     """One scenario with one policy: the overlap after each step."""
     import torch
@@ -80,6 +88,7 @@ def episode(job: tuple[int, str]) -> dict:
     env = ReshapeEnv(seed, target, truth=True)
     dqn = load_dqn() if policy == "dqn" else None
     overlaps, voids, lost = [], 0, False
+    void_reasons: list[str] = []  # why each void step was void (:func:`void_kind`)
     true_overlaps: list[float | None] = []  # the same frames' q of the rope's true pixels
     unmoved, slipped = 0, 0  # drops the masks before and after call void, or a slip
     failure = None
@@ -103,6 +112,8 @@ def episode(job: tuple[int, str]) -> dict:
                 cell = random_cell(s, rng)
             after, _, void = env.step(observation, cell)
             voids += int(void)
+            if void:
+                void_reasons.append(void_kind(env.last_failure))
             if after is None:  # the rope left the view, or the arm could not even park
                 failure, lost = env.stopped, True
                 thrown_m = rope_far_m(env)
@@ -128,6 +139,7 @@ def episode(job: tuple[int, str]) -> dict:
         # The skill stops where it sees q > 0.9: was the rope really there (its true q)?
         "true_at_goal": None if reached is None else true_overlaps[reached],
         "void_grasps": voids,
+        "void_reasons": void_reasons,
         "mask_unmoved": unmoved,
         "mask_slipped": slipped,
         "lost": lost,
@@ -246,6 +258,10 @@ def main() -> None:
         figures[f"{policy}_void_grasps"] = sum(r["void_grasps"] for r in mine)
         figures[f"{policy}_mask_unmoved"] = sum(r["mask_unmoved"] for r in mine)
         figures[f"{policy}_mask_slipped"] = sum(r["mask_slipped"] for r in mine)
+    for policy in policies:
+        kinds = Counter(k for r in rows if r["policy"] == policy for k in r.get("void_reasons", []))
+        if kinds:
+            print(f"  {policy} void steps: " + "; ".join(f"{n} {kind}" for kind, n in kinds.most_common()))
     for r in rows:
         if r["steps_to_goal"] is None:
             print(f"  not reached: scenario {r['scenario']} ({r['target']}, seed {r['seed']}) {r['policy']}: "

@@ -596,7 +596,7 @@ def pick_and_drop(
     holding = False
     try:
         hands.backend.command_gripper(width_m, 20.0)
-        yield from move(motion.move_to_pose(above))
+        yield from move(motion.move_joints(top_down_joints(motion, above, motion.commanded_q)))
         with motion.close_to("table", TABLE_MARGIN_M):
             phase = "descending to grasp"
             yield from move(_straight(motion, grasp, 0.05))
@@ -613,7 +613,7 @@ def pick_and_drop(
                 raise SkillFailure(f"nothing grasped: the gripper closed on nothing (width {1000 * width:.1f} mm)")
             yield from move(_straight(motion, above, 0.1))
         phase = "carrying"
-        yield from move(motion.move_to_pose(over, speed=0.5))
+        yield from move(motion.move_joints(top_down_joints(motion, over, motion.commanded_q), speed=0.5))
         with motion.close_to("table", TABLE_MARGIN_M):
             phase = "descending to drop"
             yield from move(_straight(motion, release, DROP_SPEED_M_S))
@@ -669,22 +669,65 @@ def drop_failure(before: np.ndarray, after: np.ndarray, action: Action, radius_p
 
 
 def poses_for(
-    action: Action, camera: TableCamera, z_grasp: float = GRASP_Z_M, z_drop: float = DROP_Z_M
+    action: Action,
+    camera: TableCamera,
+    motion: Any,
+    z_grasp: float = GRASP_Z_M,
+    z_drop: float = DROP_Z_M,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The grasp and release TCP poses of an action. The gripper turns by the angle between
-    the rope's directions at the two points; of the two yaws that grasp the rope (the
-    fingers are symmetric), the one nearer the parked wrist's is taken, so the wrist turns
-    least."""
+    """The grasp and release TCP poses of an action, for the arm where ``motion`` has it.
+    The gripper turns by the angle between the rope's directions at the two points; of the
+    two yaws that grasp the rope (the fingers are symmetric), the pair is taken that keeps
+    the arm farther from its joint limits at both (:func:`limit_margin`)."""
     g, r = camera.to_table(np.array([action.grasp_px, action.release_px]))
     g_dir = camera.to_table(np.array([action.grasp_px + action.grasp_dir_px]))[0] - g
     r_dir = camera.to_table(np.array([action.release_px + action.release_dir_px]))[0] - r
-    grasp = tcp_over(g, g_dir, z_grasp)
-    release = tcp_over(r, r_dir, z_drop)
-    # Choose the sign that keeps the mean yaw nearest +x (the parked TCP's x): joint 7's travel.
-    if grasp[0, 0] + release[0, 0] < 0:
-        grasp = tcp_over(g, -g_dir, z_grasp)
-        release = tcp_over(r, -r_dir, z_drop)
-    return grasp, release
+    pairs = [(tcp_over(g, sign * g_dir, z_grasp), tcp_over(r, sign * r_dir, z_drop)) for sign in (1.0, -1.0)]
+    return max(pairs, key=lambda pair: limit_margin(*pair, motion))
+
+
+def top_down_joints(motion: Any, pose: np.ndarray, q_from: np.ndarray) -> np.ndarray:
+    """The joints that put the TCP at ``pose`` (top down), IK from ``q_from`` with joint 7
+    first turned to where the hand's yaw puts it in the arm's usual posture: yaw = q1 - q7
+    + 45° (the Panda's hand sits 45° turned on its flange), of its values within joint 7's
+    travel the one nearest ``q_from``'s. From ``q_from`` as it is, the IK (each step clamped
+    to the limits) ran joint 7 into its limit for a yaw far from the seed's and made up the
+    rest with the other joints: world 7000013's first drop, joints 1 and 3 at theirs.
+
+    Raises:
+        Unreachable: no IK solution.
+    """
+    lower, upper = motion.joint_limits_rad
+    seed = np.array(q_from, dtype=float)
+    natural = seed[0] + np.pi / 4 - np.arctan2(pose[1, 0], pose[0, 0])
+    turns = natural + 2 * np.pi * np.arange(-2, 3)
+    inside = turns[(turns >= lower[6]) & (turns <= upper[6])]  # joint 7's ±170° leaves a 20° gap
+    seed[6] = inside[np.argmin(np.abs(inside - seed[6]))] if inside.size else np.clip(natural, lower[6], upper[6])
+    return motion.joints_for(pose, q_seed=seed)
+
+
+def limit_margin(grasp: np.ndarray, release: np.ndarray, motion: Any) -> float:
+    """How near its limits (rad) the arm comes at ``grasp`` (from where ``motion`` has it)
+    and then at ``release`` (from there), as pick_and_drop's joint moves seed them: the
+    least distance of any joint to either of its limits; -inf where either is out of reach.
+
+    A carry may turn the gripper through 180°, and which way the fingers face matters to
+    the joints: the rule this replaced kept the two yaws nearest +x; over 200 random
+    actions on the workspace (from the parked arm) it left a joint within 0.05 rad of a
+    limit in 14, this rule in 3. World 7000013's first grasp (the wrist turned from 2° to
+    -142°) had its joint move over the drop refused three times in a row (a finger 5 mm
+    over the table: the joint path sagged between far postures); carried by a line
+    instead, joint 7 ran into its limit (2.967 rad), read as a collision of 14.6 N·m. Now
+    it carries the rope there."""
+    from wiring_bt.motion.kinematics import Unreachable
+
+    try:
+        at_grasp = top_down_joints(motion, grasp, motion.commanded_q)
+        at_release = top_down_joints(motion, release, at_grasp)
+    except Unreachable:
+        return float("-inf")
+    lower, upper = motion.joint_limits_rad
+    return float(min(np.minimum(q - lower, upper - q).min() for q in (at_grasp, at_release)))
 
 
 # -- the skills ----------------------------------------------------------------------------
@@ -816,7 +859,7 @@ class ReshapeRope(MotionSkill):
                     else:
                         cell = random_cell(pickable, rng)
                     action = plan_action(cell, view, progress.target)
-                grasp, release = poses_for(action, geometry)
+                grasp, release = poses_for(action, geometry, hands.motion)
                 progress.steps += 1
                 tried = (action.cell, s)
                 try:

@@ -294,6 +294,23 @@ def _camera():
     return TableCamera(intrinsics(spec), look_at([0.45, 0.0, 0.55], [0.45, 0.0, 0.0], [1.0, 0.0, 0.0]), (360, 480))
 
 
+def _parked_arm():
+    """What poses_for asks of the motion layer: the executor's IK, from the parked arm."""
+    from skills.reshape import PARK_RAD
+    from wiring_bt.motion.kinematics import Kinematics
+
+    kinematics = Kinematics()
+
+    class Arm:
+        joint_limits_rad = (kinematics.lower_rad, kinematics.upper_rad)
+        commanded_q = np.array(PARK_RAD)
+
+        def joints_for(self, target: np.ndarray, frame: str = "tcp", q_seed: np.ndarray | None = None) -> np.ndarray:
+            return kinematics.ik(target, np.array(PARK_RAD) if q_seed is None else q_seed, frame)
+
+    return Arm()
+
+
 def test_pixels_and_table_points_map_both_ways() -> None:
     camera = _camera()
     xy = np.array([[0.45, 0.0], [0.3, -0.2], [0.6, 0.25]])
@@ -372,10 +389,34 @@ def test_the_action_grasps_on_the_path_and_drops_on_its_projection() -> None:
     assert action.release == release_index(action.k, 32, 32)
     assert abs(action.release_px[0] - action.grasp_px[0]) < 20  # same place along the rope ...
     assert action.release_px[1] == pytest.approx(100, abs=3)  # ... on the target's line
-    grasp, release = poses_for(action, camera)
+    grasp, release = poses_for(action, camera, _parked_arm())
     assert np.allclose(grasp[:3, 2], [0, 0, -1]) and np.allclose(release[:3, 2], [0, 0, -1])
     along = camera.to_table(np.array([[420.0, 300.0]]))[0] - camera.to_table(np.array([[60.0, 300.0]]))[0]
     assert abs(grasp[:2, 0] @ along / np.linalg.norm(along)) > 0.99  # the fingers close across the rope
+
+
+def test_the_fingers_face_the_way_that_keeps_the_arm_off_its_joint_limits() -> None:
+    from skills.reshape import Action, limit_margin, poses_for
+
+    camera, arm = _camera(), _parked_arm()
+
+    def along(xy: list[float], deg: float) -> tuple[np.ndarray, np.ndarray]:  # a point and a direction, in pixels
+        ends = camera.to_pixels(
+            np.array([xy, np.add(xy, 0.01 * np.array([np.cos(np.radians(deg)), np.sin(np.radians(deg))]))])
+        )
+        return ends[0], (ends[1] - ends[0]) / np.linalg.norm(ends[1] - ends[0])
+
+    # One of 200 random actions over the workspace: grasped along 43°, dropped along 178°.
+    # Faced so that the two yaws lie nearest +x (the rule before), joint 7 ends at its limit.
+    (g, g_dir), (r, r_dir) = along([0.441, 0.273], 43.0), along([0.46, -0.045], 178.0)
+    grasp, release = poses_for(Action((0, 0), 0, 0, g, g_dir, r, r_dir), camera, arm)
+    turned = [pose.copy() for pose in (grasp, release)]
+    for pose in turned:  # the other way the fingers can face: turned 180° about z
+        pose[:3, :2] *= -1
+    assert turned[0][0, 0] + turned[1][0, 0] > 0  # the pair the rule before took
+    assert limit_margin(grasp, release, arm) > 0.5
+    assert limit_margin(*turned, arm) < 0.05
+    assert abs(grasp[:2, 0] @ [np.cos(np.radians(43.0)), np.sin(np.radians(43.0))]) > 0.999  # across the rope
 
 
 def test_the_carry_grid_says_how_far_each_rope_cell_s_grasp_would_be_carried() -> None:
@@ -620,6 +661,24 @@ def test_a_stretch_hanging_below_the_fingers_folds_onto_the_table_as_the_drop_de
         points = rope.centreline()
         assert points[:, 2].min() > 0.0 and points[:, 2].max() < 0.01  # on the table, none under it
         assert rope.max_speed_m_s() < 0.05
+        assert np.logical_xor(after.view.mask, observation.view.mask).sum() > 200  # it was carried
+    finally:
+        env.close()
+
+
+@pytest.mark.slow  # ~40 s: one world, one pick-and-drop
+def test_a_carry_that_turns_the_wrist_far_keeps_the_arm_off_its_joint_limits() -> None:
+    """World 7000013, s@60, the DQN's and the expert's first cell (7, 6): the rope's end
+    carried 6.3 cells with the wrist turned 144°. Faced as the rule before faced it, the joint
+    move over the drop was refused three steps in a row (its path sagged a finger to 5 mm
+    over the table) and, by a line, joint 7 ran into its limit."""
+    from sim.training.reshape_env import ReshapeEnv
+
+    env = ReshapeEnv(7000013, ("s", 60.0))
+    try:
+        observation = env.observe()
+        after, _, void = env.step(observation, (7, 6))
+        assert env.last_failure is None and not void and after is not None
         assert np.logical_xor(after.view.mask, observation.view.mask).sum() > 200  # it was carried
     finally:
         env.close()

@@ -57,6 +57,14 @@ def test_the_executor_is_the_motion_protocol() -> None:
     executor = MotionExecutor(ScriptedBackend(BackendConfig(kind="scripted")), Kinematics())
     assert isinstance(executor, Motion)
     assert executor.frame_pose() == pytest.approx(Kinematics().frame_pose(ScriptedBackend.home_rad))
+    # What a joint move to a pose would end at, asked without moving: the IK from the seed.
+    lower, upper = executor.joint_limits_rad
+    assert lower == pytest.approx(Kinematics().lower_rad) and upper == pytest.approx(Kinematics().upper_rad)
+    target = executor.frame_pose()
+    target[:3, 3] += [0.05, -0.03, -0.02]
+    q = executor.joints_for(target)
+    assert Kinematics().frame_pose(q) == pytest.approx(target, abs=1e-4)
+    assert not executor.busy and executor.commanded_q == pytest.approx(ScriptedBackend.home_rad)
 
 
 def test_run_must_take_exactly_the_declared_params() -> None:

@@ -147,7 +147,7 @@ class ReshapeEnv:
         if not void:
             action = plan_action(cell, observation.view, self.target)
             self.last_action = action
-            grasp, release = poses_for(action, self.camera)
+            grasp, release = poses_for(action, self.camera, self.hands.motion)
             try:
                 self._run(pick_and_drop(self.hands, grasp, release))
             except SkillFailure as exc:

@@ -218,8 +218,22 @@ class MotionExecutor:
                 collides with the cell model).
             ValueError: unknown frame, target not a rigid transform, speed outside (0, 1].
         """
-        q_goal = self.kinematics.ik(target, self._commanded()[0], frame)
-        return self.move_joints(q_goal, speed)
+        return self.move_joints(self.joints_for(target, frame), speed)
+
+    @property
+    def joint_limits_rad(self) -> tuple[np.ndarray, np.ndarray]:
+        """(n,) lower and (n,) upper joint position limits, rad (the kinematics')."""
+        return self.kinematics.lower_rad.copy(), self.kinematics.upper_rad.copy()
+
+    def joints_for(self, target: np.ndarray, frame: str = "tcp", q_seed: np.ndarray | None = None) -> np.ndarray:
+        """The joints :meth:`move_to_pose` would move to, IK seeded with ``q_seed``
+        (default: the commanded joint positions); nothing moves.
+
+        Raises:
+            Unreachable: no IK solution, with the reason.
+        """
+        seed = self._commanded()[0] if q_seed is None else np.asarray(q_seed, dtype=float)
+        return self.kinematics.ik(target, seed, frame)
 
     def move_linear(self, target: np.ndarray, frame: str = "tcp", speed_m_s: float = 0.05) -> MotionHandle:
         """Straight-line move of ``frame`` to ``target`` (orientation by slerp).

@@ -41,6 +41,14 @@ class Motion(Protocol):
     def frame_pose(self, q: np.ndarray | None = None, frame: str = "tcp") -> np.ndarray:
         """The pose of ``frame`` at joints ``q`` (default: the commanded joints)."""
 
+    @property
+    def joint_limits_rad(self) -> tuple[np.ndarray, np.ndarray]:
+        """(n,) lower and (n,) upper joint position limits."""
+
+    def joints_for(self, target: np.ndarray, frame: str = "tcp", q_seed: np.ndarray | None = None) -> np.ndarray:
+        """The joints a move to ``target`` would end at, from ``q_seed`` (default: the
+        commanded joints); nothing moves (raises Unreachable)."""
+
     def move_joints(self, q_goal: np.ndarray, speed: float = 1.0) -> MotionHandle:
         """Jerk-limited joint move (raises Unreachable before anything moves)."""
 
