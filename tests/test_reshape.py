@@ -91,7 +91,7 @@ def test_the_reshape_tree_is_valid_and_names_its_target() -> None:
     assert result.returncode == 0, result.stdout + result.stderr
 
 
-@pytest.mark.slow  # ~2.5 min a seed: 4 pick-and-drops on seed 2, 9 on seed 3, 7 on seed 5 (ade2948)
+@pytest.mark.slow  # ~2 min a seed: 6 pick-and-drops on seed 2, 10 on seed 3, 3 on seed 5 (4054d4c)
 @pytest.mark.parametrize("seed", [2, 3, 5])
 def test_the_reshape_tree_reaches_the_goal_on_the_default_target(tmp_path, seed: int) -> None:
     # trees/reshape.yaml as a user runs it: the shipped DQN picks the grasps, the top
