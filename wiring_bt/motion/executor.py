@@ -222,8 +222,8 @@ class MotionExecutor:
 
     @property
     def joint_limits_rad(self) -> tuple[np.ndarray, np.ndarray]:
-        """(n,) lower and (n,) upper joint position limits, rad (the kinematics')."""
-        return self.kinematics.lower_rad.copy(), self.kinematics.upper_rad.copy()
+        """(n,) lower and (n,) upper joint position limits, rad (the kinematics', read-only)."""
+        return self.kinematics.lower_rad, self.kinematics.upper_rad
 
     def joints_for(self, target: np.ndarray, frame: str = "tcp", q_seed: np.ndarray | None = None) -> np.ndarray:
         """The joints :meth:`move_to_pose` would move to, IK seeded with ``q_seed``
