@@ -555,9 +555,10 @@ def park(hands: Hands, park_rad: np.ndarray, what: str) -> Iterator[None]:
     yield from follow_handle(handle, what)
 
 
-def lift_for(carry_m: float) -> float:
-    """How high a pick-and-drop lifts the rope for a carry of ``carry_m`` (see pick_and_drop)."""
-    return min(LIFT_M, max(LOW_LIFT_M, carry_m))
+def lift_for(carry_m: float, least_m: float = LOW_LIFT_M) -> float:
+    """How high a pick-and-drop lifts the rope for a carry of ``carry_m``, ``least_m`` at
+    least (see pick_and_drop)."""
+    return min(LIFT_M, max(least_m, carry_m))
 
 
 def pick_and_drop(
@@ -567,14 +568,16 @@ def pick_and_drop(
     force_n: float = 3.0,
     width_m: float = 0.03,
     what: str = "pick_and_drop",
+    least_lift_m: float = LOW_LIFT_M,
 ) -> Iterator[None]:
     """§5.3 with the TCP poses ``grasp`` and ``release`` (z at the grasp height): above,
     down, close, up, over, down, open, up. Up is z' = 5 cm for a carry of 5 cm or more (the
-    thesis' z'), as high as the carry is long for a shorter one, and 2 cm at least: a rope
-    lifted 5 cm lifts ~5 cm of itself on either side of the fingers off the table, and it
-    lands wherever the carry drags it. Measured on one world (seed 7000008, arc120@120,
-    the expert, 10 steps): 5 cm for every carry left the rope 6.6-11 px from the target
-    after step 3, 2 cm for every carry 3.3-5 px.
+    thesis' z'), as high as the carry is long for a shorter one, and ``least_lift_m`` (2 cm)
+    at least: a rope lifted 5 cm lifts ~5 cm of itself on either side of the fingers off
+    the table, and it lands wherever the carry drags it. Measured on one world (seed
+    7000008, arc120@120, the expert, 10 steps): 5 cm for every carry left the rope 6.6-11 px
+    from the target after step 3, 2 cm for every carry 3.3-5 px. How precisely a drop puts
+    the rope, and how far it moves the rest: benchmarks/pick_and_drop.py.
 
     Raises:
         SkillFailure: the fingers closed on nothing (after opening and rising again: a void
@@ -585,7 +588,7 @@ def pick_and_drop(
 
     motion = hands.motion
     above, over = grasp.copy(), release.copy()
-    lift = lift_for(float(np.linalg.norm(release[:2, 3] - grasp[:2, 3])))
+    lift = lift_for(float(np.linalg.norm(release[:2, 3] - grasp[:2, 3])), least_lift_m)
     above[2, 3] += lift
     over[2, 3] += lift
     phase = "going over the grasp"
