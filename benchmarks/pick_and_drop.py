@@ -76,6 +76,7 @@ def trial(job: tuple[int, int, float, float]) -> dict:
         along = action.grasp_dir_px / np.linalg.norm(action.grasp_dir_px)
         side = 1.0 if w % 2 == 0 else -1.0  # half the worlds drop to either side
         release = action.grasp_px + side * offset * np.array([-along[1], along[0]])
+        # Dropped beside the grasp, not on a target's key point: the release index is the grasp's own.
         action = Action(action.cell, action.k, action.k, action.grasp_px, action.grasp_dir_px, release, along)
         grasp, drop = poses_for(action, env.camera, env.hands.motion)
         before = env.driver.backend.scene.rope.centreline()[:, :2].copy()
