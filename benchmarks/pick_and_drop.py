@@ -43,17 +43,13 @@ OFFSETS_PX = (0.0, 6.0, 15.0, 30.0)  # 0, ~1, ~2.4, ~4.8 cm on the table (1.6 mm
 FAR_M = 0.15
 
 
-def _arc(points: np.ndarray) -> np.ndarray:
-    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
-
-
 def _nearest_arc(points: np.ndarray, xy: np.ndarray) -> float:
     """Arc length along the polyline ``points`` of its point nearest ``xy``."""
-    from skills.perception.rope import resample
+    from skills.perception.rope import arc_lengths, resample
 
     dense = resample(points, 400)
     i = int(np.argmin(np.linalg.norm(dense - xy, axis=1)))
-    return float(_arc(dense)[i])
+    return float(arc_lengths(dense)[i])
 
 
 def trial(job: tuple[int, int, float, float]) -> dict:
@@ -64,7 +60,7 @@ def trial(job: tuple[int, int, float, float]) -> dict:
     torch.set_num_threads(1)
     from sim.training.reshape_env import ReshapeEnv
     from skills.base import SkillFailure
-    from skills.perception.rope import cell_of, resample
+    from skills.perception.rope import arc_lengths, cell_of, resample
     from skills.reshape import Action, pick_and_drop, plan_action, poses_for
 
     w, k, offset, least_lift = job
@@ -88,7 +84,7 @@ def trial(job: tuple[int, int, float, float]) -> dict:
             return row
         env.observe()  # parked and looked again, as the next step of an episode would
         after = env.driver.backend.scene.rope.centreline()[:, :2]
-        distance = np.abs(_arc(before) - _nearest_arc(before, grasp[:2, 3]))
+        distance = np.abs(arc_lengths(before) - _nearest_arc(before, grasp[:2, 3]))
         moved = np.linalg.norm(after - before, axis=1) * 1000
         far = moved[distance > FAR_M]
         row["landing_mm"] = round(float(np.min(np.linalg.norm(resample(after, 400) - drop[:2, 3], axis=1))) * 1000, 2)

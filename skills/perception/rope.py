@@ -186,13 +186,17 @@ def key_points(mask: np.ndarray, count: int = 32, cell_px: int = 6) -> RopePath:
     return RopePath(resample(np.array(centroids), count))
 
 
+def arc_lengths(points: np.ndarray) -> np.ndarray:
+    """(n,) the distance along the polyline ``points`` from its first point to each."""
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+
+
 def resample(points: np.ndarray, count: int) -> np.ndarray:
     """``count`` points equally spaced along the polyline ``points``."""
     points = np.asarray(points, dtype=float)
     if len(points) == 1:
         return np.repeat(points, count, axis=0)
-    step = np.linalg.norm(np.diff(points, axis=0), axis=1)
-    s = np.concatenate([[0.0], np.cumsum(step)])
+    s = arc_lengths(points)
     wanted = np.linspace(0.0, s[-1], count)
     return np.stack([np.interp(wanted, s, points[:, 0]), np.interp(wanted, s, points[:, 1])], axis=1)
 
