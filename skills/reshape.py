@@ -55,7 +55,11 @@ PARK_RAD = (0.0, -1.2, 0.0, -2.9, 0.0, 1.9, 0.785)  # the arm out of the top cam
 GRASP_Z_M = 0.010  # TCP over the table when grasping: the pads' lower edge 2 mm above it
 DROP_Z_M = 0.012
 LIFT_M = 0.05  # z' of §5.3, for a carry at least this long
-LOW_LIFT_M = 0.02  # the least lift: a shorter carry lifts as high as it is long
+# The least lift: a shorter carry lifts as high as it is long. 1 cm, was 2: on short carries
+# the rope more than 15 cm from the grasp moved 0.63 and 0.73 times as far with 1 cm (median
+# of 24 paired trials each, carries 0 and 9.5 mm: benchmarks/pick_and_drop.py --least-lift
+# 0.02,0.01), and the last steps of a reshaping are such carries.
+LOW_LIFT_M = 0.01
 # The descent to drop. A simulator corner: a stretch of rope hanging straight below the
 # fingers, pushed end-on into the table, does not buckle in Bullet as a real rope does at
 # any speed: too fast, it goes through the table and the rope flies off. At 5 cm/s world
@@ -572,7 +576,7 @@ def pick_and_drop(
 ) -> Iterator[None]:
     """§5.3 with the TCP poses ``grasp`` and ``release`` (z at the grasp height): above,
     down, close, up, over, down, open, up. Up is z' = 5 cm for a carry of 5 cm or more (the
-    thesis' z'), as high as the carry is long for a shorter one, and ``least_lift_m`` (2 cm)
+    thesis' z'), as high as the carry is long for a shorter one, and ``least_lift_m`` (1 cm)
     at least: a rope lifted 5 cm lifts ~5 cm of itself on either side of the fingers off
     the table, and it lands wherever the carry drags it. Measured on one world (seed
     7000008, arc120@120, the expert, 10 steps): 5 cm for every carry left the rope 6.6-11 px

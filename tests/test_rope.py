@@ -562,7 +562,7 @@ def test_the_drop_aims_inside_the_target_s_cells_and_a_short_carry_lifts_less() 
     low = into_target_cells(np.array([150.0, 107.0]), along, grid, (360, 480))
     assert 107.0 - NUDGE_PX <= low[1] < 105.0
     assert lift_for(0.005) == LOW_LIFT_M and lift_for(0.03) == 0.03 and lift_for(0.2) == LIFT_M
-    assert lift_for(0.005, least_m=0.01) == 0.01 and lift_for(0.2, least_m=0.01) == LIFT_M
+    assert lift_for(0.005, least_m=0.02) == 0.02 and lift_for(0.2, least_m=0.02) == LIFT_M
 
 
 def test_the_masks_after_a_drop_tell_a_move_from_a_void_grasp_and_a_slip() -> None:
