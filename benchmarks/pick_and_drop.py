@@ -105,7 +105,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--worlds", type=int, default=6)
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--least-lift", default="0.02,0.01", help="lift floors in metres, the baseline first")
+    parser.add_argument(
+        "--least-lift",
+        default="0.02,0.01",
+        help="lift floors in metres, the baseline first (2 cm: the skill's floor before fcad55d)",
+    )
     parser.add_argument("--rows", default="", help="write every trial's row here (JSON lines)")
     args = parser.parse_args()
     lifts = [float(x) for x in args.least_lift.split(",")]
