@@ -14,9 +14,10 @@ cloning by a net of this shape on synthetic states of the expert as it chose by 
 2000 trained, 1000 held out, seed 2): the expert's cell from s alone 0.461 (within one cell 0.681), from s and the carry
 0.612 (0.835); with 6000 states s alone reached 0.504 (a precursor script). With the
 ends and fills channels too, 0.674 (0.859; a precursor script on the same states). The
-expert now judges cells by these same features; the DQN trained from it (ade2948) reaches
+expert now judges cells by these same features; the DQN trained from it (ade2948) reached
 q > 0.9 in < 12 steps in 0.800 of ``benchmarks/reshape.py``'s 30 scenarios, against 0.600
-on s alone."""
+on s alone; the shipped one, retrained at 3fce374 on the arm as it moves now (the lift floor
+1 cm), 0.767 (0.967 in < 18)."""
 
 from __future__ import annotations
 
