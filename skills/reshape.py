@@ -19,8 +19,9 @@ plane (z = 0, known as the thesis' z_*).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Collection, Iterator
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -290,15 +291,14 @@ def expert_cell(s: np.ndarray, view: RopeView, target: Target, shape: tuple[int,
     cells = [(int(i), int(j)) for i, j in np.argwhere(np.asarray(s) >= 2)]
     if not cells:
         raise ValueError("no cell of the rope to pick")
-    keys = [grasp_key_point(cell, current, shape) for cell in cells]
+    filling = filling_key_points(view, target)
+    keys = [grasp_key_point(cell, current, shape, filling) for cell in cells]
     places = [goal[release_index(k, n, m)] for k in keys]
     distances = np.array([np.linalg.norm(current[k] - place) for k, place in zip(keys, places, strict=True)])
     end = np.array([k < END_POINTS or k >= n - END_POINTS for k in keys])
     if (end & (distances > END_FIRST_PX)).any():
         return cells[int(np.argmax(np.where(end, distances, -1.0)))]
-    astray = np.array(
-        [s[cell] == 2 or s[cell_of(place, shape)] == 1 for cell, place in zip(cells, places, strict=True)]
-    )
+    astray = np.array([s[cell] == 2 or k in filling for cell, k in zip(cells, keys, strict=True)])
     # The body before the ends: a rope lying straighter than the target reaches past its
     # end, and pulling the end back only slides the rope along itself.
     pool = next(p for p in (astray & ~end, astray, np.ones(len(cells), dtype=bool)) if p.any())
@@ -377,13 +377,50 @@ def untangle_action(
     return Action(cell_of(tip, view.mask.shape), k, k, tip, along, release, out)
 
 
-def grasp_key_point(cell: tuple[int, int], points: np.ndarray, shape: tuple[int, int]) -> int:
+def grasp_key_point(
+    cell: tuple[int, int], points: np.ndarray, shape: tuple[int, int], filling: Collection[int] = ()
+) -> int:
     """The key point a grasp in ``cell`` takes: of those inside the cell, the nearest its
-    centre (of all, if none lies inside)."""
+    centre (of all, if none lies inside) — of those whose drop fills a missing cell of the
+    target (``filling``: :func:`filling_key_points`) where the cell holds any; never the
+    rope's last key point at either end, its neighbour instead (one key-point spacing in,
+    ~1.6 cm on the reshape rope).
+
+    The last key point is the centroid of the walk's end superpixel, ~3 px (5 mm) from the
+    tip: the fingers closed there can push the free tip aside and shut on nothing (world
+    7000007's rope end, grasped so twice by the DQN at 3fce374, stayed out of the target's
+    end cell for ten steps; 6 of its 9 void steps over benchmarks/reshape.py's 30 scenarios
+    closed on nothing). Grasped one key point in and dropped on its own place, the tip
+    trails along the target's direction there. A cell holds 2-4 of the 32 key points, and
+    the one nearest its centre need not be the one whose drop fills the cell the target
+    still misses (world 7000014 stayed at q 0.9 for four steps, its one missing cell the
+    drop place of a key point that no cell's grasp took)."""
     inside = [k for k, pt in enumerate(points) if cell_of(pt, shape) == cell]
     centre = cell_centre(cell, shape)
-    pool = inside or range(len(points))
-    return min(pool, key=lambda i: float(np.linalg.norm(points[i] - centre)))
+    pool = [k for k in inside if k in filling] or inside or range(len(points))
+    k = min(pool, key=lambda i: float(np.linalg.norm(points[i] - centre)))
+    return int(np.clip(k, 1, len(points) - 2))
+
+
+def release_point(k: int, view: RopeView, target: Target) -> np.ndarray:
+    """Where a grasp of key point ``k`` is dropped: its place on the matched target path,
+    s = ⌊k·m/n + ½⌋, moved across the path into the target's cells (:func:`into_target_cells`,
+    into a cell the rope misses first)."""
+    goal = target.path.matched_to(view.path)
+    s = release_index(k, len(view.path.points_px), len(goal.points_px))
+    missing = state(view.grid, target.grid) == 1
+    return into_target_cells(goal.points_px[s], goal.tangent(s), target.grid, view.mask.shape, missing=missing)
+
+
+def filling_key_points(view: RopeView, target: Target) -> frozenset[int]:
+    """The key points (never the last at either end) whose drop lands in a cell of the
+    target that the rope misses (s = 1)."""
+    s = state(view.grid, target.grid)
+    if not (s == 1).any():
+        return frozenset()
+    shape = view.mask.shape
+    n = len(view.path.points_px)
+    return frozenset(k for k in range(1, n - 1) if s[cell_of(release_point(k, view, target), shape)] == 1)
 
 
 CARRY_CLIP_CELLS = 20.0  # farther reads as this far: past the view's diagonal (18.9 cells), for a target off it
@@ -401,10 +438,11 @@ def carry_grid(view: RopeView, target: Target) -> np.ndarray:
     goal = target.path.matched_to(view.path).points_px
     n, m = len(points), len(goal)
     width_px = shape[1] / GRID_COLS
+    filling = filling_key_points(view, target)
     carry = np.zeros(view.grid.shape, np.float32)
     for i, j in np.argwhere(view.grid > 0):
         cell = (int(i), int(j))
-        k = grasp_key_point(cell, points, shape)
+        k = grasp_key_point(cell, points, shape, filling)
         distance = float(np.linalg.norm(points[k] - goal[release_index(k, n, m)])) / width_px
         carry[cell] = min(distance, CARRY_CLIP_CELLS)
     return carry
@@ -421,17 +459,17 @@ def action_features(view: RopeView, target: Target, s: np.ndarray) -> np.ndarray
       points at either end of the path (s does not say where the rope ends, and an end moves
       differently from the body: it slides along the rope where a body point drags it);
     - fills: 1 in the rope's cells whose grasp would be dropped in a cell of the target only
-      (s = 1), a drop that fills a missing cell."""
+      (s = 1), a drop that fills a missing cell (:func:`filling_key_points`)."""
     shape = view.mask.shape
     points = view.path.points_px
-    goal = target.path.matched_to(view.path).points_px
-    n, m = len(points), len(goal)
+    n = len(points)
+    filling = filling_key_points(view, target)
     ends = np.zeros(view.grid.shape, np.float32)
     fills = np.zeros(view.grid.shape, np.float32)
     for i, j in np.argwhere(view.grid > 0):
-        k = grasp_key_point((int(i), int(j)), points, shape)
+        k = grasp_key_point((int(i), int(j)), points, shape, filling)
         ends[i, j] = float(k < END_POINTS or k >= n - END_POINTS)
-        fills[i, j] = float(s[cell_of(goal[release_index(k, n, m)], shape)] == 1)
+        fills[i, j] = float(k in filling)
     return np.stack([carry_grid(view, target), ends, fills])
 
 
@@ -440,7 +478,7 @@ def plan_action(cell: tuple[int, int], view: RopeView, target: Target) -> Action
     rope's pixels in the cell, pointing along the path), its release point and direction."""
     shape = view.mask.shape
     points = view.path.points_px
-    k = grasp_key_point(cell, points, shape)
+    k = grasp_key_point(cell, points, shape, filling_key_points(view, target))
     r_edges, c_edges = cell_edges(shape, *view.grid.shape)  # the cell's window, as M_g cuts it
     r0, r1 = r_edges[cell[0]], r_edges[cell[0] + 1]
     c0, c1 = c_edges[cell[1]], c_edges[cell[1] + 1]
@@ -453,36 +491,70 @@ def plan_action(cell: tuple[int, int], view: RopeView, target: Target) -> Action
         direction = fitted if fitted @ along >= 0 else -fitted
     goal = target.path.matched_to(view.path)
     s = release_index(k, len(points), len(goal.points_px))
-    release = into_target_cells(goal.points_px[s], goal.tangent(s), target.grid, shape)
-    return Action(cell, k, s, points[k], direction, release, goal.tangent(s))
+    return Action(cell, k, s, points[k], direction, release_point(k, view, target), goal.tangent(s))
 
 
 NUDGE_PX = 4.0  # the release point moves at most this far across the target's path (~6 mm)
+FILL_DEPTH_PX = 2.0  # a drop this deep inside a missing cell fills it: the rope (3 px wide) lies mostly in it
+
+
+def _depth_inside(cells: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Per pixel, how deep (px) it lies inside the union of ``cells``' windows (0 outside)."""
+    cells = np.asarray(cells > 0)
+    return _depth_of(cells.tobytes(), cells.shape, tuple(shape))
+
+
+@lru_cache(maxsize=16)
+def _depth_of(cells: bytes, grid: tuple[int, int], shape: tuple[int, int]) -> np.ndarray:
+    r_edges, c_edges = cell_edges(shape, *grid)
+    inside = np.zeros(shape, np.uint8)
+    for i, j in np.argwhere(np.frombuffer(cells, dtype=bool).reshape(grid)):
+        inside[r_edges[i] : r_edges[i + 1], c_edges[j] : c_edges[j + 1]] = 1
+    depth = cv2.distanceTransform(inside, cv2.DIST_L2, 3)
+    depth.flags.writeable = False  # shared by every caller with the same cells
+    return depth
 
 
 def into_target_cells(
-    point: np.ndarray, tangent: np.ndarray, grid: np.ndarray, shape: tuple[int, int], reach_px: float = NUDGE_PX
+    point: np.ndarray,
+    tangent: np.ndarray,
+    grid: np.ndarray,
+    shape: tuple[int, int],
+    reach_px: float = NUDGE_PX,
+    missing: np.ndarray | None = None,
 ) -> np.ndarray:
     """The release point moved across the target's path, by at most ``reach_px``, to where
     it lies deepest inside the target's grid cells. q counts cells: a target running along a
     cell's edge is met or missed by a rope lying a few pixels to one side or the other (a
     drop lands within ~5 px of where it aims), so the drop aims at the side that keeps the
-    rope in the target's cells. Where the point already lies ``reach_px`` deep, it stays."""
+    rope in the target's cells. Where the point already lies ``reach_px`` deep, it stays.
+
+    First, though, into a cell of the target that the rope misses (``missing``: s = 1),
+    where one lies within reach at least FILL_DEPTH_PX deep: the same rule with those cells
+    alone. A target that clips a cell's corner marks it, and a rope a few pixels beside the
+    target there misses it (world 7000014 stayed at q 0.9 for four steps, the one cell
+    missing, the rope 2-3 px beside the target's path across its corner: benchmarks/
+    reshape.py at 3fce374, the DQN)."""
     h, w = shape
-    r_edges, c_edges = cell_edges(shape, *grid.shape)
-    inside = np.zeros(shape, np.uint8)
-    for i, j in np.argwhere(grid > 0):
-        inside[r_edges[i] : r_edges[i + 1], c_edges[j] : c_edges[j + 1]] = 1
-    depth = cv2.distanceTransform(inside, cv2.DIST_L2, 3)
     normal = np.array([-tangent[1], tangent[0]])
-
-    def deep(p: np.ndarray) -> float:
-        u, v = int(np.clip(round(p[0]), 0, w - 1)), int(np.clip(round(p[1]), 0, h - 1))
-        return min(float(depth[v, u]), reach_px)
-
     offsets = np.linspace(-reach_px, reach_px, 2 * int(reach_px) + 1)
-    scores = [deep(point + t * normal) - 0.01 * abs(t) for t in offsets]  # the nearest of the deepest
-    return point + offsets[int(np.argmax(scores))] * normal
+
+    def best(cells: np.ndarray) -> tuple[np.ndarray, float]:
+        depth = _depth_inside(cells, shape)
+
+        def deep(p: np.ndarray) -> float:
+            u, v = int(np.clip(round(p[0]), 0, w - 1)), int(np.clip(round(p[1]), 0, h - 1))
+            return min(float(depth[v, u]), reach_px)
+
+        scores = [deep(point + t * normal) - 0.01 * abs(t) for t in offsets]  # the nearest of the deepest
+        i = int(np.argmax(scores))
+        return point + offsets[i] * normal, scores[i] + 0.01 * abs(offsets[i])
+
+    if missing is not None and missing.any():
+        filled, depth = best(missing)
+        if depth >= FILL_DEPTH_PX:
+            return filled
+    return best(grid)[0]
 
 
 # -- pick and drop -------------------------------------------------------------------------

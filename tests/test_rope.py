@@ -454,11 +454,9 @@ def test_the_action_features_mark_the_rope_s_ends_and_the_grasps_whose_drop_fill
     assert {tuple(int(v) for v in c) for c in np.argwhere(ends == 1)} == end_cells
     columns = [j for _, j in end_cells]
     assert all(j <= 2 or j >= 13 for j in columns) and min(columns) <= 2 and max(columns) >= 13  # x 60, 420 px
-    goal = target.path.matched_to(current.path).points_px
     rope = [(int(i), int(j)) for i, j in np.argwhere(current.grid > 0)]
-    for cell in rope:  # 1 where the grasp's place lies in a cell of the target only
-        place = goal[plan_action(cell, current, target).release]
-        assert fills[cell] == float(s[cell_of(place, (360, 480))] == 1)
+    for cell in rope:  # 1 where the grasp's drop lies in a cell of the target only
+        assert fills[cell] == float(s[cell_of(plan_action(cell, current, target).release_px, (360, 480))] == 1)
     assert fills[current.grid == 0].sum() == 0
     assert not fills[8, 3] and fills[8, 13]  # dropped on the shared row on the left; above it on the right
 
@@ -563,6 +561,50 @@ def test_the_drop_aims_inside_the_target_s_cells_and_a_short_carry_lifts_less() 
     assert 107.0 - NUDGE_PX <= low[1] < 105.0
     assert lift_for(0.005) == LOW_LIFT_M and lift_for(0.03) == 0.03 and lift_for(0.2) == LIFT_M
     assert lift_for(0.005, least_m=0.02) == 0.02 and lift_for(0.2, least_m=0.02) == LIFT_M
+
+
+def test_a_drop_beside_a_missing_cell_of_the_target_aims_into_it() -> None:
+    from skills.reshape import FILL_DEPTH_PX, NUDGE_PX, into_target_cells
+
+    grid = np.zeros((10, 16), np.uint8)
+    grid[2, 3:9] = grid[3, 8] = 1  # row 2 (v 72..108 px), and below its right end (3, 8): v 108..144
+    missing = np.zeros_like(grid, dtype=bool)
+    missing[3, 8] = True  # the rope covers all but (3, 8)
+    along = np.array([1.0, 0.0])
+    point = np.array([255.0, 106.0])  # u 240..270 is column 8: 2 px above (3, 8), deep in (2, 8)
+    assert (into_target_cells(point, along, grid, (360, 480)) == point).all()  # deep enough in the target's cells
+    filled = into_target_cells(point, along, grid, (360, 480), missing=missing)
+    assert filled[0] == 255.0 and 108.0 + FILL_DEPTH_PX <= filled[1] <= 106.0 + NUDGE_PX  # into (3, 8)
+    far = np.array([200.0, 90.0])  # column 6: no missing cell within reach, the rule as before
+    assert (into_target_cells(far, along, grid, (360, 480), missing=missing) == far).all()
+
+
+def test_a_grasp_never_takes_the_rope_s_last_key_point_and_takes_one_that_fills_a_missing_cell() -> None:
+    from skills.reshape import filling_key_points, grasp_key_point, observe, plan_action
+
+    points = observe(_drawn([(60, 300), (420, 300)])).path.points_px
+    n = len(points)
+    assert grasp_key_point(cell_of(points[0], (360, 480)), points, (360, 480)) >= 1
+    assert grasp_key_point(cell_of(points[-1], (360, 480)), points, (360, 480)) <= n - 2
+    assert {grasp_key_point(cell_of(p, (360, 480)), points, (360, 480)) for p in points} <= set(range(1, n - 1))
+    cell = cell_of(points[10], (360, 480))
+    inside = [k for k, p in enumerate(points) if cell_of(p, (360, 480)) == cell]
+    nearest = grasp_key_point(cell, points, (360, 480))
+    other = next(k for k in inside if k != nearest)
+    assert grasp_key_point(cell, points, (360, 480), filling={other}) == other  # the one that fills, in the cell
+    assert grasp_key_point(cell, points, (360, 480), filling={0, n - 1}) == nearest  # none of them in it
+    # A target on the rope but bulging 12 px above its middle: the rope misses the bulge's
+    # cells, and the key points that fill them are those the bulge's drops take.
+    current = observe(_drawn([(60, 300), (420, 300)]))
+    target = _line_target([(60, 300), (200, 300), (240, 284), (280, 300), (420, 300)])
+    s = state(current.grid, target.grid)
+    assert (s == 1).any()
+    filling = filling_key_points(current, target)
+    assert (s == 1).sum() == 2 and filling == {15, 16}  # (7, 7), (7, 8); the key points at u 234, 246 px
+    assert all(200 <= points[k][0] <= 280 for k in filling)  # under the bulge
+    for k in filling:  # a grasp in their cell takes one of them and drops it into a missing cell
+        action = plan_action(cell_of(points[k], (360, 480)), current, target)
+        assert action.k in filling and s[cell_of(action.release_px, (360, 480))] == 1
 
 
 def test_the_masks_after_a_drop_tell_a_move_from_a_void_grasp_and_a_slip() -> None:
