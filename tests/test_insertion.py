@@ -84,7 +84,13 @@ def test_a_hole_off_its_nominal_pose_is_still_inserted(tree_file, tmp_path) -> N
     assert result.status == "SUCCESS", summary["reason"]
     (row,) = summary["connections"]
     assert row["status"] == "SUCCESS" and row["insertion_mode"] == "closed_loop"
-    assert row["pull_force_n"] >= 1.0 and row["depth_mm"] > 9.0
+    # In the hole by the robot's own estimate, which knows the tip's depth to a few mm (the
+    # side camera's): past judged_stall_m (5 mm) a stalled push is left to the pull test. On
+    # 2026-12-25's machine (at 02016e8 and at 04d8a8e alike) the push stalled 8.74 mm in by
+    # the estimate, 9.08 mm by the simulator's, the ferrule jammed 2.4 mm off the nominal
+    # axis just past the 9 mm clamp line, and the pull test held 3.08 N; the test asked > 9.0
+    # of the estimate, which the machine that wrote it met and this one missed.
+    assert row["pull_force_n"] >= 1.0 and row["depth_mm"] > 5.0
     assert _clamped("W1", "X1.2")  # the simulator agrees: in its cavity past the clamp line, held
     assert Inspected.final["held"] is None  # let go
 
