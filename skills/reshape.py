@@ -546,9 +546,9 @@ def into_target_cells(
             u, v = int(np.clip(round(p[0]), 0, w - 1)), int(np.clip(round(p[1]), 0, h - 1))
             return min(float(depth[v, u]), reach_px)
 
-        scores = [deep(point + t * normal) - 0.01 * abs(t) for t in offsets]  # the nearest of the deepest
-        i = int(np.argmax(scores))
-        return point + offsets[i] * normal, scores[i] + 0.01 * abs(offsets[i])
+        depths = np.array([deep(point + t * normal) for t in offsets])
+        i = int(np.argmax(depths - 0.01 * np.abs(offsets)))  # the nearest of the deepest
+        return point + offsets[i] * normal, float(depths[i])
 
     if missing is not None and missing.any():
         filled, depth = best(missing)
