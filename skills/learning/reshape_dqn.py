@@ -16,8 +16,10 @@ cloning by a net of this shape on synthetic states of the expert as it chose by 
 ends and fills channels too, 0.674 (0.859; a precursor script on the same states). The
 expert now judges cells by these same features; the DQN trained from it (ade2948) reached
 q > 0.9 in < 12 steps in 0.800 of ``benchmarks/reshape.py``'s 30 scenarios, against 0.600
-on s alone; the shipped one, retrained at 3fce374 on the arm as it moves now (the lift floor
-1 cm), 0.767 (0.967 in < 18)."""
+on s alone; retrained at 3fce374 on the arm as it moves now (the lift floor 1 cm), 0.767
+(0.967 in < 18); the shipped one, retrained at 5b3c6c7 on the grasp's key-point rules
+(never the last key point at an end, the one whose drop fills a missing cell), 0.867
+(0.933)."""
 
 from __future__ import annotations
 
