@@ -582,7 +582,8 @@ def test_a_drop_beside_a_missing_cell_of_the_target_aims_into_it() -> None:
 def test_a_grasp_never_takes_the_rope_s_last_key_point_and_takes_one_that_fills_a_missing_cell() -> None:
     from skills.reshape import filling_key_points, grasp_key_point, observe, plan_action
 
-    points = observe(_drawn([(60, 300), (420, 300)])).path.points_px
+    current = observe(_drawn([(60, 300), (420, 300)]))
+    points = current.path.points_px
     n = len(points)
     assert grasp_key_point(cell_of(points[0], (360, 480)), points, (360, 480)) >= 1
     assert grasp_key_point(cell_of(points[-1], (360, 480)), points, (360, 480)) <= n - 2
@@ -593,12 +594,10 @@ def test_a_grasp_never_takes_the_rope_s_last_key_point_and_takes_one_that_fills_
     other = next(k for k in inside if k != nearest)
     assert grasp_key_point(cell, points, (360, 480), filling={other}) == other  # the one that fills, in the cell
     assert grasp_key_point(cell, points, (360, 480), filling={0, n - 1}) == nearest  # none of them in it
-    # A target on the rope but bulging 12 px above its middle: the rope misses the bulge's
+    # A target on the rope but bulging 16 px above its middle: the rope misses the bulge's
     # cells, and the key points that fill them are those the bulge's drops take.
-    current = observe(_drawn([(60, 300), (420, 300)]))
     target = _line_target([(60, 300), (200, 300), (240, 284), (280, 300), (420, 300)])
     s = state(current.grid, target.grid)
-    assert (s == 1).any()
     filling = filling_key_points(current, target)
     assert (s == 1).sum() == 2 and filling == {15, 16}  # (7, 7), (7, 8); the key points at u 234, 246 px
     assert all(200 <= points[k][0] <= 280 for k in filling)  # under the bulge
