@@ -402,43 +402,51 @@ def grasp_key_point(
     return int(np.clip(k, 1, len(points) - 2))
 
 
-def release_point(k: int, view: RopeView, target: Target) -> np.ndarray:
-    """Where a grasp of key point ``k`` is dropped: its place on the matched target path,
-    s = ⌊k·m/n + ½⌋, moved across the path into the target's cells (:func:`into_target_cells`,
-    into a cell the rope misses first)."""
+def release_points(view: RopeView, target: Target) -> np.ndarray:
+    """(n, 2) where a grasp of each key point k is dropped: its place on the matched target
+    path, s = ⌊k·m/n + ½⌋, moved across the path into the target's cells
+    (:func:`into_target_cells`, into a cell the rope misses first)."""
     goal = target.path.matched_to(view.path)
-    s = release_index(k, len(view.path.points_px), len(goal.points_px))
+    n, m = len(view.path.points_px), len(goal.points_px)
     missing = state(view.grid, target.grid) == 1
-    return into_target_cells(goal.points_px[s], goal.tangent(s), target.grid, view.mask.shape, missing=missing)
+    drops = []
+    for k in range(n):
+        s = release_index(k, n, m)
+        drops.append(
+            into_target_cells(goal.points_px[s], goal.tangent(s), target.grid, view.mask.shape, missing=missing)
+        )
+    return np.array(drops)
 
 
-def filling_key_points(view: RopeView, target: Target) -> frozenset[int]:
-    """The key points (never the last at either end) whose drop lands in a cell of the
-    target that the rope misses (s = 1)."""
+def filling_key_points(view: RopeView, target: Target, drops: np.ndarray | None = None) -> frozenset[int]:
+    """The key points (never the last at either end) whose drop (``drops``: of
+    :func:`release_points`, computed if not given) lands in a cell of the target that the
+    rope misses (s = 1)."""
     s = state(view.grid, target.grid)
     if not (s == 1).any():
         return frozenset()
-    shape = view.mask.shape
+    drops = release_points(view, target) if drops is None else drops
     n = len(view.path.points_px)
-    return frozenset(k for k in range(1, n - 1) if s[cell_of(release_point(k, view, target), shape)] == 1)
+    return frozenset(k for k in range(1, n - 1) if s[cell_of(drops[k], view.mask.shape)] == 1)
 
 
 CARRY_CLIP_CELLS = 20.0  # farther reads as this far: past the view's diagonal (18.9 cells), for a target off it
 
 
-def carry_grid(view: RopeView, target: Target) -> np.ndarray:
+def carry_grid(view: RopeView, target: Target, filling: frozenset[int] | None = None) -> np.ndarray:
     """(10, 16) per cell of the rope (M_g's), how far the path projection would carry the key point
     a grasp there takes (its place on the matched target path, s = ⌊k·m/n + ½⌋), in cell
     widths, clipped at CARRY_CLIP_CELLS; 0 elsewhere. The DQN's second input channel (a
     departure from §5.5.5, whose input is s alone: s does not say which end is which, and
     which key point goes where follows from the order along the path, beyond what five
-    3 × 3 convolutions see; benchmarks/reshape_inputs.py and the README have the figures)."""
+    3 × 3 convolutions see; benchmarks/reshape_inputs.py and the README have the figures).
+    ``filling``: the state's :func:`filling_key_points`, computed if not given."""
     shape = view.mask.shape
     points = view.path.points_px
     goal = target.path.matched_to(view.path).points_px
     n, m = len(points), len(goal)
     width_px = shape[1] / GRID_COLS
-    filling = filling_key_points(view, target)
+    filling = filling_key_points(view, target) if filling is None else filling
     carry = np.zeros(view.grid.shape, np.float32)
     for i, j in np.argwhere(view.grid > 0):
         cell = (int(i), int(j))
@@ -470,7 +478,7 @@ def action_features(view: RopeView, target: Target, s: np.ndarray) -> np.ndarray
         k = grasp_key_point((int(i), int(j)), points, shape, filling)
         ends[i, j] = float(k < END_POINTS or k >= n - END_POINTS)
         fills[i, j] = float(k in filling)
-    return np.stack([carry_grid(view, target), ends, fills])
+    return np.stack([carry_grid(view, target, filling), ends, fills])
 
 
 def plan_action(cell: tuple[int, int], view: RopeView, target: Target) -> Action:
@@ -478,7 +486,8 @@ def plan_action(cell: tuple[int, int], view: RopeView, target: Target) -> Action
     rope's pixels in the cell, pointing along the path), its release point and direction."""
     shape = view.mask.shape
     points = view.path.points_px
-    k = grasp_key_point(cell, points, shape, filling_key_points(view, target))
+    drops = release_points(view, target)
+    k = grasp_key_point(cell, points, shape, filling_key_points(view, target, drops))
     r_edges, c_edges = cell_edges(shape, *view.grid.shape)  # the cell's window, as M_g cuts it
     r0, r1 = r_edges[cell[0]], r_edges[cell[0] + 1]
     c0, c1 = c_edges[cell[1]], c_edges[cell[1] + 1]
@@ -491,7 +500,7 @@ def plan_action(cell: tuple[int, int], view: RopeView, target: Target) -> Action
         direction = fitted if fitted @ along >= 0 else -fitted
     goal = target.path.matched_to(view.path)
     s = release_index(k, len(points), len(goal.points_px))
-    return Action(cell, k, s, points[k], direction, release_point(k, view, target), goal.tangent(s))
+    return Action(cell, k, s, points[k], direction, drops[k], goal.tangent(s))
 
 
 NUDGE_PX = 4.0  # the release point moves at most this far across the target's path (~6 mm)
