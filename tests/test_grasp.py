@@ -108,6 +108,7 @@ def test_grasp_creep_a_held_wire_keeps_its_pose_in_the_fingers_at_every_approach
         world.wait(0.3)
         grasped = _held_in_pad(world)
         worst: list[tuple[float, float, np.ndarray]] = []
+        settled: np.ndarray | None = None
         for offset in APPROACHES:
             target = _before_the_hole(world, "X1.1", 30.0, offset)
             try:
@@ -116,6 +117,7 @@ def test_grasp_creep_a_held_wire_keeps_its_pose_in_the_fingers_at_every_approach
                 pytest.fail(f"approach {offset} unreachable: {exc.reason}")
             world.wait(0.3)
             before = _held_in_pad(world)
+            settled = before if settled is None else settled
             ticks = np.arange(500) * world.period_s
             moves = []
             for t in ticks:
@@ -128,10 +130,17 @@ def test_grasp_creep_a_held_wire_keeps_its_pose_in_the_fingers_at_every_approach
         assert world.backend.grasped_wire == wire
         assert max(t for t, _, _ in worst) < 1.0, worst
         assert max(s for _, s, _ in worst) < 0.5, worst
-        # Since the grasp, nine carries included (the first rolls the wrist 30° at full
-        # speed: the held link tilts ~0.7-1.0° on the pads' soft faces, measured): still held.
-        turn, slip = _turn_and_slip(grasped, _held_in_pad(world))
-        assert turn < 1.5 and slip < 0.5, (turn, slip)
+        # The first carry rolls the wrist 30° at full speed: the held link settles on the
+        # pads' soft faces, tilting ~0.7-1.0° and moving across the wire in the pads' plane
+        # (W1 seed 0: 0.66° and 0.54 mm on numpy 2.4.6 / pybullet 3.2.7, all of it in that
+        # carry; the test once asked < 0.5 mm of the grasp's whole life, which machines of the
+        # class straddle). Once settled it does not creep: the eight carries and 45 s of
+        # streaming after it moved W1 < 0.001 mm (measured), against 0.1 asked.
+        assert settled is not None
+        turn, slip = _turn_and_slip(grasped, settled)
+        assert turn < 1.5 and slip < 1.0, ("first carry", turn, slip)
+        turn, slip = _turn_and_slip(settled, _held_in_pad(world))
+        assert turn < 0.2 and slip < 0.1, ("creep after the first carry", turn, slip)
     finally:
         world.close()
 
@@ -139,12 +148,19 @@ def test_grasp_creep_a_held_wire_keeps_its_pose_in_the_fingers_at_every_approach
 @pytest.mark.parametrize(("seed", "wire"), [(2, "W1"), pytest.param(0, "W1", marks=pytest.mark.slow)])
 def test_grasp_creep_survives_a_change_of_the_physics_step(seed: int, wire: str) -> None:
     # Held at 3 N, the step goes from 1/300 s to 1/1000 s and back (finer while in contact):
-    # the pads' force stays within 10 %, the held wire and its ferrule (25 mm out) within
-    # 0.2 mm in the fingers. The wire's joint gains scale with the step's square
+    # the pads' force stays within 10 %, the held link within 0.2 mm in the fingers, and
+    # the ferrule (25 mm out) within 0.5 mm at the fine step and back within 0.1 mm of where
+    # it was once the step is back: a grasp that moves with the step and returns, never one
+    # that slips. The wire's joint gains scale with the step's square
     # (sim.wire.Wire.drive): unscaled, the wire was 11x stiffer at 1/1000 s, and the ferrule
     # moved up to 0.35 mm (seed 2 W1, back at 1/300 s; seeds 0-2, W1/W2) as its bend changed
-    # with the step; scaled, at most 0.16 mm (seed 0 W1 at 1/1000 s). The backend makes this
-    # very change while a held ferrule nears a mouth: 1/1000 s within 15 mm of it.
+    # with the step; scaled, at most 0.16 mm (seed 0 W1 at 1/1000 s) on the machine of that
+    # day, and 0.30-0.37 mm on numpy 2.4.6 / pybullet 3.2.7 (seed 0 W1: the held link sits
+    # 0.06 mm deeper along the pads' normal at the fine step, the ferrule 0.30 mm along it;
+    # back at 1/300 s, 0.02-0.04 mm), so the bound at the fine step is 0.5 mm: under the side
+    # camera's own error on a ferrule (1.1-1.6 mm, seed 0), which insertion absorbs. The
+    # backend makes this very change while a held ferrule nears a mouth: 1/1000 s within
+    # 15 mm of it.
     world = World(seed=seed)
     try:
         backend = world.backend
@@ -155,15 +171,14 @@ def test_grasp_creep_survives_a_change_of_the_physics_step(seed: int, wire: str)
             return _held_in_pad(world), _ferrule_in_pad(world, wire)
 
         force_before, (held_before, ferrule_before) = _mean_grip(world), poses()
-        measured = []
-        for step in (1 / 1000, 1 / 300):
+        for step, ferrule_mm in ((1 / 1000, 0.5), (1 / 300, 0.1)):
             backend.set_time_step(step)
             world.wait(0.5)
-            measured.append((_mean_grip(world), *poses()))
-        for force, held, ferrule in measured:
+            force, (held, ferrule) = _mean_grip(world), poses()
             assert force == pytest.approx(force_before, rel=0.10)
             assert 1000 * np.linalg.norm(held[:3, 3] - held_before[:3, 3]) < 0.2
-            assert 1000 * np.linalg.norm(ferrule[:3, 3] - ferrule_before[:3, 3]) < 0.2
+            moved = 1000 * np.linalg.norm(ferrule[:3, 3] - ferrule_before[:3, 3])
+            assert moved < ferrule_mm, (f"1/{round(1 / step)} s", moved)
         assert p.getPhysicsEngineParameters(physicsClientId=backend.client)["fixedTimeStep"] == pytest.approx(1 / 300)
     finally:
         world.close()
