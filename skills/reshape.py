@@ -312,13 +312,17 @@ def expert_cell(s: np.ndarray, view: RopeView, target: Target, shape: tuple[int,
 
 
 def refused_after(
-    refused: set[tuple[int, int]], cell: tuple[int, int], before: np.ndarray, after: np.ndarray
+    refused: set[tuple[int, int]], cell: tuple[int, int], before: np.ndarray, after: np.ndarray, void: bool = False
 ) -> set[tuple[int, int]]:
     """The cells a policy must not pick now: a cell whose pick-and-drop left the state as
     it was (nothing grasped, a path refused, or a drop that changed no cell) is not picked
     again until the state changes — a greedy policy facing the same state would pick it
-    again and again. A changed state frees every cell."""
-    if np.array_equal(before, after):
+    again and again. A changed state frees every cell, unless the step was void (``void``:
+    it failed, and let go of the rope where the arm stopped): a let-go changes the state
+    without the grasp having done anything, and the same failing grasp would be tried again
+    (the scripted expert's three contacts in a row at world 7000014's table edge,
+    benchmarks/reshape.py at 5b3c6c7). Then the cell joins the refused ones, which stay."""
+    if void or np.array_equal(before, after):
         return refused | {cell}
     return set()
 
@@ -885,7 +889,7 @@ class ReshapeRope(MotionSkill):
 
         progress: Reshaping | None = None
         dropped: tuple[np.ndarray, Action] | None = None  # the mask before the last drop, and its action
-        tried: tuple[tuple[int, int], np.ndarray] | None = None
+        tried: tuple[tuple[int, int], np.ndarray, bool] | None = None  # cell, the state it met, void
         try:
             for step in range(max_steps + 1):
                 yield from park(hands, np.asarray(park_rad), self.NAME)
@@ -913,7 +917,7 @@ class ReshapeRope(MotionSkill):
                             raise SkillFailure(f"{reason} ({VOID_LIMIT} steps in a row did nothing)")
                 s = state(view.grid, progress.target.grid)
                 if tried is not None:  # the last pick-and-drop's cell and the state it met
-                    progress.refused = refused_after(progress.refused, tried[0], tried[1], s)
+                    progress.refused = refused_after(progress.refused, *tried[:2], s, void=tried[2])
                     tried = None
                 q = overlap(s)
                 progress.overlaps.append(round(q, 4))
@@ -949,13 +953,14 @@ class ReshapeRope(MotionSkill):
                     action = plan_action(cell, view, progress.target)
                 grasp, release = poses_for(action, geometry, hands.motion)
                 progress.steps += 1
-                tried = (action.cell, s)
+                tried = (action.cell, s, False)
                 try:
                     yield from pick_and_drop(hands, grasp, release, force_n, what=self.NAME)
                     dropped = (view.mask, action)  # judged by the next frame's mask
                 except SkillFailure as exc:
                     # A void grasp or a refused path: the step is lost, the next one chooses
-                    # again (the cell is left out while the state stays as it was).
+                    # again (the cell left out until a step that is not void changes the state).
+                    tried = (action.cell, s, True)
                     progress.void += 1
                     progress.lost += 1
                     if not str(exc).startswith("nothing grasped"):

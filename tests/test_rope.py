@@ -546,6 +546,9 @@ def test_a_cell_whose_step_changed_nothing_waits_until_the_state_changes() -> No
     after = before.copy()
     after[3, 8] = 3
     assert refused_after(refused, (2, 5), before, after) == set()
+    # A void step (it failed and let go of the rope where the arm stopped) changes the state
+    # without its grasp having done anything: its cell joins the refused, which stay.
+    assert refused_after(refused, (2, 5), before, after, void=True) == {(2, 4), (2, 5)}
 
 
 def test_the_drop_aims_inside_the_target_s_cells_and_a_short_carry_lifts_less() -> None:

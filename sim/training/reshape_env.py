@@ -166,5 +166,5 @@ class ReshapeEnv:
         except (SkillFailure, Unreachable) as exc:  # the arm could not even park: a lost world
             self.stopped = str(exc)
             return None, 0.0, True
-        self.refused = refused_after(self.refused, cell, observation.s, after.s)
+        self.refused = refused_after(self.refused, cell, observation.s, after.s, void=void)
         return after, reward(observation.q, after.q, void), void
