@@ -19,7 +19,8 @@ q > 0.9 in < 12 steps in 0.800 of ``benchmarks/reshape.py``'s 30 scenarios, agai
 on s alone; retrained at 3fce374 on the arm as it moves now (the lift floor 1 cm), 0.767
 (0.967 in < 18); the shipped one, retrained at 5b3c6c7 on the grasp's key-point rules
 (never the last key point at an end, the one whose drop fills a missing cell), 0.867
-(0.933)."""
+(0.933); with a void step's cell refused (7e4856b; retrained on it, every weight came out
+the same), 0.833 (0.933)."""
 
 from __future__ import annotations
 
