@@ -321,7 +321,10 @@ def refused_after(
     it failed, and let go of the rope where the arm stopped): a let-go changes the state
     without the grasp having done anything, and the same failing grasp would be tried again
     (the scripted expert's three contacts in a row at world 7000014's table edge,
-    benchmarks/reshape.py at 5b3c6c7). Then the cell joins the refused ones, which stay."""
+    benchmarks/reshape.py at 5b3c6c7). Then the cell joins the refused ones, which stay.
+    Measured over the benchmark's 30 scenarios, within the rope's chaos: the expert 0.700 ->
+    0.733 in < 12 steps, random 0.600 -> 0.633, the DQN 0.867 -> 0.833 (two worlds where a
+    retry after a contact on the way down had taken); void steps 25 -> 21 over the three."""
     if void or np.array_equal(before, after):
         return refused | {cell}
     return set()
