@@ -323,8 +323,10 @@ def refused_after(
     (the scripted expert's three contacts in a row at world 7000014's table edge,
     benchmarks/reshape.py at 5b3c6c7). Then the cell joins the refused ones, which stay.
     Measured over the benchmark's 30 scenarios, within the rope's chaos: the expert 0.700 ->
-    0.733 in < 12 steps, random 0.600 -> 0.633, the DQN 0.867 -> 0.833 (two worlds where a
-    retry after a contact on the way down had taken); void steps 25 -> 21 over the three."""
+    0.733 in < 12 steps, random 0.600 -> 0.633, the DQN 0.867 -> 0.833 (world 7000029, where
+    a retry of the cell after a contact on the way down had taken, and 7000019, where the
+    refused cell, marked empty in the DQN's input, turned its next choice); void steps
+    25 -> 21 over the three."""
     if void or np.array_equal(before, after):
         return refused | {cell}
     return set()
