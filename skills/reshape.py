@@ -894,7 +894,7 @@ class ReshapeRope(MotionSkill):
 
         progress: Reshaping | None = None
         dropped: tuple[np.ndarray, Action] | None = None  # the mask before the last drop, and its action
-        tried: tuple[tuple[int, int], np.ndarray, bool] | None = None  # cell, the state it met, void
+        tried: tuple[tuple[int, int], np.ndarray] | None = None  # the last step's cell, the state it met
         try:
             for step in range(max_steps + 1):
                 yield from park(hands, np.asarray(park_rad), self.NAME)
@@ -909,6 +909,7 @@ class ReshapeRope(MotionSkill):
                     view = observe(segment(frame.image_rgb))
                 except NoRope as exc:
                     raise SkillFailure(f"the {camera} camera sees no rope ({exc})") from None
+                void = dropped is None  # the last pick-and-drop failed before its drop
                 if dropped is not None:  # the masks tell whether the last drop did what it meant
                     reason = drop_failure(dropped[0], view.mask, dropped[1])
                     dropped = None
@@ -922,7 +923,7 @@ class ReshapeRope(MotionSkill):
                             raise SkillFailure(f"{reason} ({VOID_LIMIT} steps in a row did nothing)")
                 s = state(view.grid, progress.target.grid)
                 if tried is not None:  # the last pick-and-drop's cell and the state it met
-                    progress.refused = refused_after(progress.refused, *tried[:2], s, void=tried[2])
+                    progress.refused = refused_after(progress.refused, *tried, s, void=void)
                     tried = None
                 q = overlap(s)
                 progress.overlaps.append(round(q, 4))
@@ -958,14 +959,13 @@ class ReshapeRope(MotionSkill):
                     action = plan_action(cell, view, progress.target)
                 grasp, release = poses_for(action, geometry, hands.motion)
                 progress.steps += 1
-                tried = (action.cell, s, False)
+                tried = (action.cell, s)
                 try:
                     yield from pick_and_drop(hands, grasp, release, force_n, what=self.NAME)
                     dropped = (view.mask, action)  # judged by the next frame's mask
                 except SkillFailure as exc:
                     # A void grasp or a refused path: the step is lost, the next one chooses
                     # again (the cell left out until a step that is not void changes the state).
-                    tried = (action.cell, s, True)
                     progress.void += 1
                     progress.lost += 1
                     if not str(exc).startswith("nothing grasped"):
