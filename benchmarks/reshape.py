@@ -105,7 +105,7 @@ def episode(job: tuple[int, str]) -> dict:
                 failure = "no part of the rope left to grasp"
                 break
             if policy == "dqn":
-                cell = best_cell(dqn, s, observation.features)
+                cell = best_cell(dqn, observation.s, observation.features, env.refused)
             elif policy == "expert":
                 cell = expert_cell(s, observation.view, env.target, observation.view.mask.shape)
             else:

@@ -333,8 +333,10 @@ def refused_after(
 
 
 def choosable(s: np.ndarray, refused: set[tuple[int, int]]) -> np.ndarray:
-    """The state as a policy should choose from it: the refused cells marked as holding no
-    rope (at most 1, the target's), so that no policy picks them."""
+    """The state as the scripted expert and random grasps choose from it: the refused cells
+    marked as holding no rope (at most 1, the target's), so that neither picks them. The DQN
+    reads the state itself and leaves the refused cells out of its argmax
+    (:func:`skills.learning.reshape_dqn.best_cell`)."""
     s = s.copy()
     for cell in refused:
         s[cell] = min(int(s[cell]), 1)
@@ -951,7 +953,7 @@ class ReshapeRope(MotionSkill):
                             f"({sorted(progress.refused)})"
                         )
                     if policy == "dqn":
-                        cell = best_cell(dqn, pickable, action_features(view, progress.target, s))
+                        cell = best_cell(dqn, s, action_features(view, progress.target, s), progress.refused)
                     elif policy == "expert":
                         cell = expert_cell(pickable, view, progress.target, view.mask.shape)
                     else:

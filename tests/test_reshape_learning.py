@@ -71,6 +71,11 @@ def test_the_dqn_maps_a_grid_to_a_grid_and_picks_only_where_the_rope_is() -> Non
     assert s[i, j] >= 2
     q = np.where(s >= 2, q_values(model, s, features), -np.inf)
     assert q[i, j] == q.max()
+    # A refused cell is left out of the argmax; the others keep the Q-values the net gave
+    # them with the state as it is (the refused cell not emptied in the input).
+    second = np.unravel_index(int(np.argmax(np.where(q < q[i, j], q, -np.inf))), q.shape)
+    assert best_cell(model, s, features, {(i, j)}) == (int(second[0]), int(second[1]))
+    assert best_cell(model, s, features, {(i, j), (0, 0)}) == best_cell(model, s, features, {(i, j)})  # (0, 0): no rope
     for channel in range(3):  # it reads each feature
         other = features.copy()
         other[channel] = 0.0

@@ -229,7 +229,7 @@ def _worker(connection: Any, seeds: list[int]) -> None:
                     observation.s,
                     observation.q,
                     observation.view.loops,
-                    env.choosable(observation.s),
+                    frozenset(env.refused),
                     observation.features,
                 )
             )
@@ -240,7 +240,7 @@ def _worker(connection: Any, seeds: list[int]) -> None:
             if after is not None:
                 observation = after
             answer = (
-                None if after is None else (after.s, after.q, after.view.loops, env.choosable(after.s), after.features)
+                None if after is None else (after.s, after.q, after.view.loops, frozenset(env.refused), after.features)
             )
             connection.send((cell, r, void, answer))
 
@@ -283,7 +283,7 @@ def train_reshape_dqn(
     pretrain_updates: int = PRETRAIN_UPDATES,
 ) -> dict[str, Any]:
     """Demonstrations, then autonomous exploration, learning after every transition."""
-    from skills.reshape import random_cell
+    from skills.reshape import choosable, random_cell
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -306,7 +306,7 @@ def train_reshape_dqn(
     rewards: list[float] = []
     reached = 0
     voids = 0
-    # Per world: (s, q, loops, s with refused cells empty, action features), its target's transitions so far.
+    # Per world: (s, q, loops, refused cells, action features), its target's transitions so far.
     current: list[Any] = [None] * workers
     since_target = [0] * workers
     bar = tqdm(total=total, desc="reshape transitions", disable=not progress)
@@ -329,13 +329,13 @@ def train_reshape_dqn(
             batch = list(range(min(workers, total - done)))
             asked = []
             for w in batch:
-                s = current[w][3]  # refused cells marked empty
+                s, refused, features = current[w][0], current[w][3], current[w][4]
                 if demo:
                     choice = None
                 elif rng.random() < epsilon:
-                    choice = random_cell(s, rng)
+                    choice = random_cell(choosable(s, refused), rng)
                 else:
-                    choice = best_cell(model, s, current[w][4])
+                    choice = best_cell(model, s, features, refused)
                 worlds.ask(w, "act", choice)
                 asked.append(w)
             for w in asked:

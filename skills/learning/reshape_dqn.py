@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import functools
 import json
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -75,9 +76,17 @@ def valid_cells(s: np.ndarray) -> np.ndarray:
     return np.asarray(s) >= 2
 
 
-def best_cell(model: ReshapeDQN, s: np.ndarray, features: np.ndarray) -> tuple[int, int]:
-    """argmax over valid cells of φ_Q(s, features)."""
-    q = np.where(valid_cells(s), q_values(model, s, features), -np.inf)
+def best_cell(
+    model: ReshapeDQN, s: np.ndarray, features: np.ndarray, refused: Iterable[tuple[int, int]] = ()
+) -> tuple[int, int]:
+    """argmax over valid cells of φ_Q(s, features), the ``refused`` ones left out
+    (:func:`skills.reshape.refused_after`). The net reads the state as it is: a refused cell
+    is excluded from the argmax, not marked empty in the input, which would show the net a
+    rope that is not there and turn its choice among the other cells."""
+    allowed = valid_cells(s)
+    for cell in refused:
+        allowed[cell] = False
+    q = np.where(allowed, q_values(model, s, features), -np.inf)
     i, j = np.unravel_index(int(np.argmax(q)), q.shape)
     return int(i), int(j)
 
