@@ -60,6 +60,8 @@ from .wire import Wire
 
 PAD_THICKNESS_M = 0.0025  # robot_models/panda: each pad stands this far off its finger face
 FINGER_MAX_M = 0.04  # panda_finger_joint limit
+FINGER_STILL_M_S = 0.001  # a finger slower than this is still (its drive's limit is 0.05 m/s)
+FINGER_STILL_TICKS = 5  # ticks still before a rope scene's fingers go back to the coarse step
 ARM_EFFORT_NM = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)  # URDF effort limits
 MIN_OPEN_M = 0.005  # a gripper command at least this wide opens (for a grasp, or to let go)
 WAKE_DISTANCE_M = 0.08  # a sleeping wire wakes when the TCP comes this close
@@ -113,6 +115,16 @@ class PyBulletBackend:
         self.contact_time_step_s = float(physics.get("contact_time_step", 0.001))
         self.contact_zone_m = float(physics.get("contact_zone", 0.015))
         self._in_contact_zone = False
+        # A rope's fingers (the reshape cell): the fine step from a gripper command until the
+        # fingers have stopped. At 1/300 s, fingers closing on the rope's 5 mm end link (world
+        # 7000007 of benchmarks/reshape.py, the DQN's fourth grasp) pushed 1.4-1.9 mm into it
+        # at first touch, squeezed it out, wedged it between a finger and the table (its
+        # centre 6.4 mm below the table's top) and flung it at 10 m/s as they opened; at
+        # 1/1000 s the same close held it at 4.8 mm, 0.15 mm into the pads (traced; the case
+        # tests/test_rope.py holds: 4 mm in from the end of world 7000001's rope, 3 mm off it).
+        self._finger_step_s = self.contact_time_step_s
+        self._fingers_moving = False
+        self._fingers_still_ticks = 0
         self._stepped_dt_s = self.time_step_s  # the step the contacts' forces were last solved at
         self.solver_iterations = int(physics.get("solver_iterations", 50))
         if config.gui and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
@@ -311,7 +323,11 @@ class PyBulletBackend:
 
     def _choose_time_step(self) -> None:
         """The fine step while a held wire's ferrule is near a terminal mouth (within the
-        contact zone; left at twice it), the scene's step elsewhere."""
+        contact zone; left at twice it), or while a rope scene's fingers move; the scene's
+        step elsewhere."""
+        if self.scene is not None and self.scene.rope is not None:
+            self._choose_finger_step()
+            return
         if not self.clamps or self.scene is None or self.contact_time_step_s >= self.free_time_step_s:
             return
         near = False
@@ -322,6 +338,22 @@ class PyBulletBackend:
         if near != self._in_contact_zone:
             self._in_contact_zone = near
             self.set_time_step(self.contact_time_step_s if near else self.free_time_step_s)
+
+    def _choose_finger_step(self) -> None:
+        """The fine step from a gripper command until both fingers have been still
+        (< FINGER_STILL_M_S) for FINGER_STILL_TICKS ticks."""
+        if not self._fingers_moving or self._finger_step_s >= self.free_time_step_s:
+            return
+        speeds = [
+            abs(s[1]) for s in p.getJointStates(self.robot.body, self.robot.finger_joints, physicsClientId=self.client)
+        ]
+        self._fingers_still_ticks = self._fingers_still_ticks + 1 if max(speeds) < FINGER_STILL_M_S else 0
+        fine = self._fingers_still_ticks < FINGER_STILL_TICKS
+        if not fine:
+            self._fingers_moving = False
+        step = self._finger_step_s if fine else self.free_time_step_s
+        if step != self.time_step_s:
+            self.set_time_step(step)
 
     def set_time_step(self, time_step_s: float) -> None:
         """Change the physics step (e.g. finer while in contact); the tick stays the runner's."""
@@ -406,6 +438,8 @@ class PyBulletBackend:
         closing = finger < self._finger_target - 1e-4
         opening = finger > self._finger_target + 1e-4
         self._finger_target, self._finger_force = finger, float(force_n)
+        if closing or opening:
+            self._fingers_moving, self._fingers_still_ticks = True, 0
         approach = self._approach
         grasping = closing and width_m < MIN_OPEN_M  # closing on something (not just narrowing)
         if closing:

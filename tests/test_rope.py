@@ -813,6 +813,48 @@ def test_a_finger_landing_on_the_rope_leaves_it_on_the_table_where_it_lay() -> N
         env.close()
 
 
+@pytest.mark.slow  # ~20 s: one world, one pick-and-drop
+def test_fingers_closing_on_the_rope_s_end_hold_it_and_neither_sink_nor_fling_it() -> None:
+    """At the scene's 1/300 s step, fingers closing on the rope's 5 mm end link pushed into
+    it at first touch, squeezed it out and wedged it between a finger and the table: here
+    (world 7000001, the fingers 4 mm in from the end, 3 mm off its axis) its centre sank
+    7.4 mm under the table's top, the fingers closed on nothing and the rope moved 82 mm; in
+    benchmark world 7000007 the same wedge flung it at 10 m/s as the fingers opened. The
+    backend steps at 1/1000 s while a rope scene's fingers move (sim/backend.py): the close
+    holds the end, the rope is carried and dropped, and it never goes under the table."""
+    from sim.training.reshape_env import ReshapeEnv
+    from skills.reshape import GRASP_Z_M, pick_and_drop, tcp_over
+    from skills.reshape_shapes import TARGET_SHAPES
+
+    env = ReshapeEnv(7000001, TARGET_SHAPES[1])
+    try:
+        env.observe()
+        backend = env.driver.backend
+        rope = backend.scene.rope
+        before = rope.centreline()
+        along = before[1, :2] - before[0, :2]
+        along /= np.linalg.norm(along)
+        across = np.array([-along[1], along[0]])
+        point = before[0, :2] + 0.004 * along - 0.003 * across
+        grasp = tcp_over(point, along, GRASP_Z_M)
+        release = tcp_over(point + 0.03 * across, along, GRASP_Z_M)
+        lowest, fastest, steps = np.inf, 0.0, set()
+        for _ in pick_and_drop(env.hands, grasp, release):  # a void grasp would raise
+            env.driver.tick()
+            lowest = min(lowest, float(rope.centreline()[:, 2].min()))
+            fastest = max(fastest, rope.max_speed_m_s())
+            steps.add(backend.time_step_s)
+        env.driver.wait(1.0)
+        assert steps == {backend.contact_time_step_s, backend.free_time_step_s}  # fine only while the fingers moved
+        assert lowest > 0.001  # its centre 2.5 mm up at rest: never pressed more than 1.5 mm into the table
+        assert fastest < 0.5  # measured 0.21 m/s
+        after = rope.centreline()
+        assert after[:, 2].max() < 0.01 and rope.max_speed_m_s() < 0.05  # dropped, at rest
+        assert np.linalg.norm(after[0, :2] - (before[0, :2] + 0.03 * across)) < 0.015  # its end carried 30 mm
+    finally:
+        env.close()
+
+
 def test_an_episode_can_be_judged_by_the_rope_s_true_pixels_in_the_same_frame() -> None:
     # benchmarks/reshape.py's *_true figures: the same render's segmentation buffer gives
     # the grid of the rope's true pixels beside the segmenter's; never the policy's input.
