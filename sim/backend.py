@@ -115,13 +115,16 @@ class PyBulletBackend:
         self.contact_time_step_s = float(physics.get("contact_time_step", 0.001))
         self.contact_zone_m = float(physics.get("contact_zone", 0.015))
         self._in_contact_zone = False
-        # A rope's fingers (the reshape cell): the fine step from a gripper command until the
-        # fingers have stopped. At 1/300 s, fingers closing on the rope's 5 mm end link (world
-        # 7000007 of benchmarks/reshape.py, the DQN's fourth grasp) pushed 1.4-1.9 mm into it
+        # A rope's fingers (the reshape cell): the fine step from a command that closes the
+        # fingers until they have stopped. At 1/300 s, fingers closing on the rope's 5 mm end
+        # link (world 7000007 of benchmarks/reshape.py, the DQN's fourth grasp) pushed 1.4-1.9 mm into it
         # at first touch, squeezed it out, wedged it between a finger and the table (its
         # centre 6.4 mm below the table's top) and flung it at 10 m/s as they opened; at
         # 1/1000 s the same close held it at 4.8 mm, 0.15 mm into the pads (traced; the case
         # tests/test_rope.py holds: 4 mm in from the end of world 7000001's rope, 3 mm off it).
+        # Not while they open: at 1/1000 s a drop's fingers opening over a rope lying partly
+        # under the right one jammed it against the table at 14-27 N, and the contact monitor
+        # stopped the rise (world 7000000, the expert's first step; 2.4 N before the opening).
         self._finger_step_s = self.contact_time_step_s
         self._fingers_moving = False
         self._fingers_still_ticks = 0
@@ -323,7 +326,7 @@ class PyBulletBackend:
 
     def _choose_time_step(self) -> None:
         """The fine step while a held wire's ferrule is near a terminal mouth (within the
-        contact zone; left at twice it), or while a rope scene's fingers move; the scene's
+        contact zone; left at twice it), or while a rope scene's fingers close; the scene's
         step elsewhere."""
         if self.scene is not None and self.scene.rope is not None:
             self._choose_finger_step()
@@ -340,7 +343,7 @@ class PyBulletBackend:
             self.set_time_step(self.contact_time_step_s if near else self.free_time_step_s)
 
     def _choose_finger_step(self) -> None:
-        """The fine step from a gripper command until both fingers have been still
+        """The fine step from a command that closes the fingers until both have been still
         (< FINGER_STILL_M_S) for FINGER_STILL_TICKS ticks."""
         if not self._fingers_moving or self._finger_step_s >= self.free_time_step_s:
             return
@@ -438,7 +441,7 @@ class PyBulletBackend:
         closing = finger < self._finger_target - 1e-4
         opening = finger > self._finger_target + 1e-4
         self._finger_target, self._finger_force = finger, float(force_n)
-        if closing or opening:
+        if closing:
             self._fingers_moving, self._fingers_still_ticks = True, 0
         approach = self._approach
         grasping = closing and width_m < MIN_OPEN_M  # closing on something (not just narrowing)

@@ -784,7 +784,7 @@ def test_a_finger_landing_on_the_rope_leaves_it_on_the_table_where_it_lay() -> N
     0.5 g segment squeezed between a finger the arm drives and the static table: it sank
     its whole 5 mm at 4 N at the wrist, under the contact monitor's 10 N, where a real rope
     would stop the finger or roll aside. What holds: the step fails (nothing grasped, or a
-    contact), and the rope is back on the table, at rest, within 3 cm of where it lay."""
+    contact), and the rope is back on the table, at rest, within 2.5 cm of where it lay."""
     from sim.training.reshape_env import ReshapeEnv
     from skills.reshape import GRASP_Z_M, pick_and_drop, tcp_over
     from skills.reshape_shapes import TARGET_SHAPES
@@ -807,9 +807,9 @@ def test_a_finger_landing_on_the_rope_leaves_it_on_the_table_where_it_lay() -> N
         env.driver.wait(1.0)
         after = rope.centreline()
         assert after[:, 2].min() > 0.0 and after[:, 2].max() < 0.01  # on the table
-        # Near where it lay: 14 mm at an end when the fingers closed at 1/300 s, 20.4 mm since
-        # they move at 1/1000 s (the whole rope 10-20 mm off: the closing finger drags it).
-        assert np.linalg.norm(after - before, axis=1).max() < 0.03
+        # Near where it lay: 14 mm at an end when the fingers closed at 1/300 s, 18.1 mm (at
+        # an end) since they close at 1/1000 s, as the closing finger drags the rope it pressed.
+        assert np.linalg.norm(after - before, axis=1).max() < 0.025
         assert rope.max_speed_m_s() < 0.05
     finally:
         env.close()
@@ -822,7 +822,7 @@ def test_fingers_closing_on_the_rope_s_end_hold_it_and_neither_sink_nor_fling_it
     (world 7000001, the fingers 4 mm in from the end, 3 mm off its axis) its centre sank
     7.4 mm under the table's top, the fingers closed on nothing and the rope moved 82 mm; in
     benchmark world 7000007 the same wedge flung it at 10 m/s as the fingers opened. The
-    backend steps at 1/1000 s while a rope scene's fingers move (sim/backend.py): the close
+    backend steps at 1/1000 s while a rope scene's fingers close (sim/backend.py): the close
     holds the end, the rope is carried and dropped, and it never goes under the table."""
     from sim.training.reshape_env import ReshapeEnv
     from skills.reshape import GRASP_Z_M, pick_and_drop, tcp_over
@@ -847,7 +847,7 @@ def test_fingers_closing_on_the_rope_s_end_hold_it_and_neither_sink_nor_fling_it
             fastest = max(fastest, rope.max_speed_m_s())
             steps.add(backend.time_step_s)
         env.driver.wait(1.0)
-        assert steps == {backend.contact_time_step_s, backend.free_time_step_s}  # fine only while the fingers moved
+        assert steps == {backend.contact_time_step_s, backend.free_time_step_s}  # fine only while the fingers closed
         assert lowest > 0.001  # its centre 2.5 mm up at rest: never pressed more than 1.5 mm into the table
         assert fastest < 0.5  # measured 0.21 m/s
         after = rope.centreline()

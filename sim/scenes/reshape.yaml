@@ -27,7 +27,7 @@ cameras:
 physics:
   time_step: 0.0033333333  # 3 sub-steps per 10 ms tick
   solver_iterations: 50   # with the wire's kp, sets its bending stiffness (sim/wire.py)
-  # While the fingers move (from a gripper command until they are still): a finer step, so
+  # While the fingers close (from the command until they are still): a finer step, so
   # that closing on the rope's end link holds it (at 1/300 s it was wedged under a finger,
   # 7.4 mm into the table, and flung as the fingers opened; sim/backend.py).
   contact_time_step: 0.001
