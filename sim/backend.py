@@ -328,7 +328,7 @@ class PyBulletBackend:
         """The fine step while a held wire's ferrule is near a terminal mouth (within the
         contact zone; left at twice it), or while a rope scene's fingers close; the scene's
         step elsewhere."""
-        if self.scene is not None and self.scene.rope is not None:
+        if self.scene is not None and self.scene.rope is not None:  # the reshape cell: no terminals
             self._choose_finger_step()
             return
         if not self.clamps or self.scene is None or self.contact_time_step_s >= self.free_time_step_s:
@@ -344,17 +344,17 @@ class PyBulletBackend:
 
     def _choose_finger_step(self) -> None:
         """The fine step from a command that closes the fingers until both have been still
-        (< FINGER_STILL_M_S) for FINGER_STILL_TICKS ticks."""
-        if not self._fingers_moving or self._finger_step_s >= self.free_time_step_s:
+        (< FINGER_STILL_M_S) for FINGER_STILL_TICKS ticks, or until a command opens them."""
+        if self._finger_step_s >= self.free_time_step_s:
             return
-        speeds = [
-            abs(s[1]) for s in p.getJointStates(self.robot.body, self.robot.finger_joints, physicsClientId=self.client)
-        ]
-        self._fingers_still_ticks = self._fingers_still_ticks + 1 if max(speeds) < FINGER_STILL_M_S else 0
-        fine = self._fingers_still_ticks < FINGER_STILL_TICKS
-        if not fine:
-            self._fingers_moving = False
-        step = self._finger_step_s if fine else self.free_time_step_s
+        if self._fingers_moving:
+            speeds = [
+                abs(s[1])
+                for s in p.getJointStates(self.robot.body, self.robot.finger_joints, physicsClientId=self.client)
+            ]
+            self._fingers_still_ticks = self._fingers_still_ticks + 1 if max(speeds) < FINGER_STILL_M_S else 0
+            self._fingers_moving = self._fingers_still_ticks < FINGER_STILL_TICKS
+        step = self._finger_step_s if self._fingers_moving else self.free_time_step_s
         if step != self.time_step_s:
             self.set_time_step(step)
 
@@ -441,8 +441,8 @@ class PyBulletBackend:
         closing = finger < self._finger_target - 1e-4
         opening = finger > self._finger_target + 1e-4
         self._finger_target, self._finger_force = finger, float(force_n)
-        if closing:
-            self._fingers_moving, self._fingers_still_ticks = True, 0
+        if closing or opening:  # fine while they close, never while they open
+            self._fingers_moving, self._fingers_still_ticks = closing, 0
         approach = self._approach
         grasping = closing and width_m < MIN_OPEN_M  # closing on something (not just narrowing)
         if closing:

@@ -81,8 +81,8 @@ def best_cell(
 ) -> tuple[int, int]:
     """argmax over valid cells of φ_Q(s, features), the ``refused`` ones left out
     (:func:`skills.reshape.refused_after`). The net reads the state as it is: a refused cell
-    is excluded from the argmax, not marked empty in the input, which would show the net a
-    rope that is not there and turn its choice among the other cells."""
+    is excluded from the argmax, not marked empty in the input, which would show the net no
+    rope where the rope lies and turn its choice among the other cells."""
     allowed = valid_cells(s)
     for cell in refused:
         allowed[cell] = False
