@@ -325,8 +325,9 @@ def refused_after(
     Measured over the benchmark's 30 scenarios, within the rope's chaos: the expert 0.700 ->
     0.733 in < 12 steps, random 0.600 -> 0.633, the DQN 0.867 -> 0.833 (world 7000029, where
     a retry of the cell after a contact on the way down had taken, and 7000019, where the
-    refused cell, marked empty in the DQN's input, turned its next choice); void steps
-    25 -> 21 over the three."""
+    refused cell, marked empty in the DQN's input, turned its next choice: the DQN now
+    leaves refused cells out of its argmax instead, ``reshape_dqn.best_cell``); void steps 25 -> 21
+    over the three (at 7e4856b)."""
     if void or np.array_equal(before, after):
         return refused | {cell}
     return set()

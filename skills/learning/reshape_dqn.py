@@ -20,7 +20,9 @@ on s alone; retrained at 3fce374 on the arm as it moves now (the lift floor 1 cm
 (0.967 in < 18); the shipped one, retrained at 5b3c6c7 on the grasp's key-point rules
 (never the last key point at an end, the one whose drop fills a missing cell), 0.867
 (0.933); with a void step's cell refused (7e4856b; retrained on it, every weight came out
-the same), 0.833 (0.933)."""
+the same), 0.833 (0.933); retrained at c795bbb, the fingers closing at the fine physics step
+(a close on the rope's end link no longer wedges and flings it) and refused cells left out
+of the argmax (:func:`best_cell`), 0.900 (1.000)."""
 
 from __future__ import annotations
 
