@@ -125,7 +125,6 @@ class PyBulletBackend:
         # Not while they open: at 1/1000 s a drop's fingers opening over a rope lying partly
         # under the right one jammed it against the table at 14-27 N, and the contact monitor
         # stopped the rise (world 7000000, the expert's first step; 2.4 N before the opening).
-        self._finger_step_s = self.contact_time_step_s
         self._fingers_moving = False
         self._fingers_still_ticks = 0
         self._stepped_dt_s = self.time_step_s  # the step the contacts' forces were last solved at
@@ -345,18 +344,20 @@ class PyBulletBackend:
     def _choose_finger_step(self) -> None:
         """The fine step from a command that closes the fingers until both have been still
         (< FINGER_STILL_M_S) for FINGER_STILL_TICKS ticks, or until a command opens them."""
-        if self._finger_step_s >= self.free_time_step_s:
+        if self.contact_time_step_s >= self.free_time_step_s:
             return
         if self._fingers_moving:
-            speeds = [
-                abs(s[1])
-                for s in p.getJointStates(self.robot.body, self.robot.finger_joints, physicsClientId=self.client)
-            ]
-            self._fingers_still_ticks = self._fingers_still_ticks + 1 if max(speeds) < FINGER_STILL_M_S else 0
+            still = self._finger_speed_m_s() < FINGER_STILL_M_S
+            self._fingers_still_ticks = self._fingers_still_ticks + 1 if still else 0
             self._fingers_moving = self._fingers_still_ticks < FINGER_STILL_TICKS
-        step = self._finger_step_s if self._fingers_moving else self.free_time_step_s
+        step = self.contact_time_step_s if self._fingers_moving else self.free_time_step_s
         if step != self.time_step_s:
             self.set_time_step(step)
+
+    def _finger_speed_m_s(self) -> float:
+        """The faster finger's joint speed."""
+        states = p.getJointStates(self.robot.body, self.robot.finger_joints, physicsClientId=self.client)
+        return float(max(abs(s[1]) for s in states))
 
     def set_time_step(self, time_step_s: float) -> None:
         """Change the physics step (e.g. finer while in contact); the tick stays the runner's."""
@@ -504,10 +505,7 @@ class PyBulletBackend:
             return
         held = {self._wire_by_body(c[2]) for c in left} & {self._wire_by_body(c[2]) for c in right}
         held.discard(None)
-        speeds = [
-            abs(p.getJointState(self.robot.body, j, physicsClientId=self.client)[1]) for j in self.robot.finger_joints
-        ]
-        if not held or max(speeds) > 0.001:
+        if not held or self._finger_speed_m_s() > FINGER_STILL_M_S:
             self._stopped_since = None
             return
         if self._stopped_since is None:
